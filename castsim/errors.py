@@ -36,7 +36,10 @@ class ScenarioError(SetupError):
 
 class SimulationError(CastsimError, RuntimeError):
     """A run failed: exit 1. Where: ``participant`` (name or None), ``window`` (index or
-    None), ``t`` (sim time in s or None)."""
+    None), ``t`` (sim time in s or None). ``granted``: in a one-way run-ahead, the last
+    window granted to each participant by name when the run failed (else None)."""
+
+    granted: dict[str, int] | None = None
 
     def __init__(self, message: str, *, participant: str | None = None, window: int | None = None,
                  t: float | None = None) -> None:

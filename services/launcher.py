@@ -386,7 +386,8 @@ def launch(scenario, *, run: str, out: Path, log_dir: Path,
                 raise LaunchFailed(why, participant="recorder")
         if error is not None:
             raise LaunchFailed(str(error.get("message") or error), participant=error.get("participant"),
-                               window=error.get("window"), t=error.get("t"), error_type=error.get("error"))
+                               window=error.get("window"), t=error.get("t"), error_type=error.get("error"),
+                               granted=error.get("granted"))
         if summary is None:
             if dead is not None and dead[0] is not orch:
                 c = dead[0]

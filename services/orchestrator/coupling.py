@@ -250,6 +250,8 @@ def run_cast(
                 p.check(liveliness=False)
             raise
     except BaseException as exc:
+        if isinstance(exc, SimulationError) and cast.runahead is not None:
+            exc.granted = cast.runahead.granted()  # how far ahead the participants may be
         if on_error is not None:  # report at once; finishing the others takes a while
             try:
                 on_error(exc)

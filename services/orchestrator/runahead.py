@@ -89,6 +89,11 @@ class RunAhead:
         diag = self._find(out, LineDiagnostics, self.line.name, k, tk)
         return tip, tf, diag
 
+    def granted(self) -> dict[str, int]:
+        """The last window granted so far to each participant, by name (−1: none): no
+        participant steps, or publishes data of, a window beyond it."""
+        return {self._proxies[who].name: nxt - 1 for who, nxt in self._next.items()}
+
     def busy(self) -> bool:
         """A line step started ahead has not ended yet."""
         return any(not self.line.step_done(h) for _, _, h in self._in_flight["line"])

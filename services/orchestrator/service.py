@@ -168,7 +168,9 @@ def _emit(obj: dict[str, Any]) -> None:
 
 def _error_fields(exc: BaseException) -> dict[str, Any]:
     where = exc.where() if isinstance(exc, SimulationError) else {"participant": None, "window": None, "t": None}
-    return {"type": "error", "error": type(exc).__name__, "message": str(exc), **where}
+    granted = getattr(exc, "granted", None)
+    return {"type": "error", "error": type(exc).__name__, "message": str(exc), **where,
+            **({"granted": granted} if granted else {})}
 
 
 def _claim_run(session: zenoh.Session, run: str):

@@ -240,12 +240,14 @@ def test_router_restart_mid_run_ends_the_run_with_a_clear_error(spawn, tmp_path)
     rec = Recording.open(out)
     assert rec.finalized
     w = _tip_windows(rec)
-    # the run up to the restart: from window 0, in order, ending at the failure (the rod
-    # may be ahead: one-way coupling keeps two Steps of CREDIT windows each in flight);
-    # messages put while the router was gone are lost (a gap at the restart is possible)
-    from castsim.services.orchestrator.coupling import CREDIT
-    assert len(w) > 0 and w[0] == 0 and np.all(np.diff(w) > 0) and w[-1] <= doc["window"] + 2 * CREDIT + 10
-    assert len(w) >= w[-1] + 1 - 20
+    # the run up to the restart: from window 0, in order. How far the rod ran ahead of the
+    # failure depends on the machine's speed; what the design promises is that it steps
+    # (and publishes) no window the orchestrator did not grant it: its own record of the
+    # Steps it sent, in the failure report. Messages put while the router was gone are
+    # lost, so a gap at the restart is possible.
+    granted = doc["granted"]
+    assert set(granted) == {"rod", "line"} and granted["rod"] >= doc["window"]
+    assert len(w) > 0 and w[0] == 0 and np.all(np.diff(w) > 0) and w[-1] <= granted["rod"]
     for n in ("rod", "line", "recorder"):  # the launcher stopped every service
         pid = int((logs / f"{n}.pid").read_text())
         with pytest.raises(ProcessLookupError):

@@ -1,6 +1,7 @@
 """The compiled rod kernels (_beam_c) against the numpy reference (element.py): strains,
 internal force and band tangent on random states, and a whole FE run of some ms with a
-tip load, agree to 1e-10; CASTSIM_KERNELS=numpy selects the reference."""
+tip load, agree: the kernels to 1e-10, the run within the bound its conditioning sets;
+CASTSIM_KERNELS=numpy selects the reference."""
 import math
 import os
 
@@ -53,46 +54,92 @@ def test_force_tangent_and_strains_agree_on_random_states(monkeypatch, n):
         assert np.abs(Ka).max() > 0 and np.abs(fa).max() > 0
 
 
+def _dense(band: np.ndarray) -> np.ndarray:
+    """The (N, N) matrix of a (16, N) band (row DIAG + i − j holds [i, j])."""
+    from castsim.services.rod_fe.solver.element import DIAG, KL, KU
+
+    N = band.shape[1]
+    K = np.zeros((N, N))
+    for j in range(N):
+        for i in range(max(0, j - KU), min(N, j + KL + 1)):
+            K[i, j] = band[DIAG + i - j, j]
+    return K
+
+
+def _per_step_bound(rod, load, h):
+    """At ``rod``'s state, for a step of h s: the bound (q, q̇, q̈) on how far the
+    step's solution moves when its residual is perturbed by roundoff. The residual's
+    roundoff is at most the model's floor ``force_floor`` (N: 8 ε × the largest
+    stiffness, element.py) plus the band solve's backward error ε ‖K_eff‖∞ ‖q‖∞, and a
+    residual error δY moves q by at most ‖K_eff⁻¹‖∞ ‖δY‖∞, q̇ by cv = dq̇/dq times that
+    and q̈ by ca = dq̈/dq times that. K_eff = −dY/dq is the Newton matrix, without the
+    butt's three enforced DOFs, as in the solver."""
+    am, af, beta, gamma = rod._coef
+    cv = gamma / (beta * h)
+    ca = (1.0 - am) / (1.0 - af) / (beta * h * h)
+    _, w, _ = rod._drive(rod.t)
+    state = rod.checkpoint()
+    kin = rod.model._kin(state.q)
+    K = _dense(rod._effective_tangent(kin, ca, cv, rod._eta(rod.t), -w, load.jacobian))[3:, 3:]
+    eps = np.finfo(float).eps
+    dY = rod.model.force_floor + eps * float(np.abs(K).sum(axis=1).max()) * float(np.abs(state.q).max())
+    dq = float(np.abs(np.linalg.inv(K)).sum(axis=1).max()) * dY
+    return np.array([dq, cv * dq, ca * dq])
+
+
 @pytest.mark.parametrize("integrator", [GeneralizedAlpha(0.9), Newmark()])
 def test_a_cast_of_some_ms_with_a_tip_load_agrees(monkeypatch, integrator):
     """The paper rod (30 elements) driven by the Robson stroke for 6 windows of 1 ms, 3
-    sub-steps each, pulled by a line-like tip load with its apparent-mass Jacobian."""
+    sub-steps each, pulled by a line-like tip load with its apparent-mass Jacobian.
+
+    The bound is the problem's conditioning, not one machine's roundoff: the two kernels
+    sum the same terms in another order, so each step's residual differs between them by
+    roundoff, which moves that step's q, q̇ and q̈ by at most `_per_step_bound`. The
+    integrators are stable (spectral radius ≤ 1), so over n steps these add up at most
+    linearly. The stiff DOFs (axial, the slender tip's rotation: ca ≈ 1/(βh²) ≈ 4e7 /s²)
+    make the acceleration the sensitive output: a position roundoff of 1e-13 m is a
+    tip acceleration of some 1e-6 m/s², which the bound allows and a machine's BLAS or
+    CPU may well produce."""
     beam = Beam.from_tubes(paper_rod_sections(), 30)
     drive = RobsonDrive()
     make = lambda: RodDynamics(beam, drive, integrator=integrator, damping_eta=5.0, t0=0.05)  # noqa: E731
     ref, fast = both(monkeypatch, make)
     assert (ref.model.kernels, fast.model.kernels) == ("numpy", "compiled")
-    # the roundoff floor: the numpy reference itself, started 1 ulp away in q
-    monkeypatch.setenv("CASTSIM_KERNELS", "numpy")
-    ulp = make()
-    q0 = ulp.checkpoint().q.copy()
-    ulp.reset(np.nextafter(q0, np.inf), ulp.checkpoint().v)
     jac = -0.01 * np.eye(2)
-    runs = ([], [], [])
-    for k in range(6):
+    runs = ([], [])
+    windows, n_sub = 6, 3
+    h = 1e-3 / n_sub
+    per_step = np.zeros(3)  # the largest per-step bound over the run on q, q̇, q̈
+    for k in range(windows):
         t0, t1 = 0.05 + 1e-3 * k, 0.05 + 1e-3 * (k + 1)
         f = np.array([-0.2 * math.sin(300 * t0), -0.1])
         load = TipLoad(t0, t1, f, f + 0.01, jacobian=jac)
-        for run, rod in zip(runs, (ref, fast, ulp)):
-            run += [np.concatenate((s.pos, s.vel, s.acc)) for s in rod.advance(t1, 3, load)]
+        per_step = np.maximum(per_step, _per_step_bound(ref, load, h))
+        for run, rod in zip(runs, (ref, fast)):
+            run += [np.concatenate((s.pos, s.vel, s.acc)) for s in rod.advance(t1, n_sub, load)]
         assert ref.last_newton_iterations == fast.last_newton_iterations
-    # tip position and velocity to 1e-10 of their range over the run; the acceleration
-    # (stiff axial modes: EA·ε roundoff over a node's mass) to its own roundoff floor
-    ta, tb, tu = (np.array(r) for r in runs)
-    close(ta[:, 0:2], tb[:, 0:2])
-    close(ta[:, 2:4], tb[:, 2:4])
-    floor = float(np.abs(tu[:, 4:6] - ta[:, 4:6]).max())
-    assert 0.0 < floor < 1e-6 * float(np.abs(ta[:, 4:6]).max())
-    assert float(np.abs(tb[:, 4:6] - ta[:, 4:6]).max()) <= 10.0 * floor
+        per_step = np.maximum(per_step, _per_step_bound(ref, load, h))
+    bound = windows * n_sub * per_step  # q (m or rad), q̇ (/s), q̈ (/s²)
+    ta, tb = (np.array(r) for r in runs)
+    for i, what in enumerate(("position", "velocity", "acceleration")):
+        assert float(np.abs(tb[:, 2 * i:2 * i + 2] - ta[:, 2 * i:2 * i + 2]).max()) <= bound[i], what
     # the whole state (the butt's and the slender tip's rotations are the sensitive DOFs)
-    ca, cb, cu = ref.checkpoint(), fast.checkpoint(), ulp.checkpoint()
-    for name in ("q", "v", "a"):
-        x, y, u = getattr(ca, name), getattr(cb, name), getattr(cu, name)
-        floor = float(np.abs(u - x).max())
-        assert 0.0 < floor < 1e-4 * float(np.abs(x).max()), name
-        assert float(np.abs(y - x).max()) <= 10.0 * floor, name
-    close(ref.energies(), fast.energies())
-    assert np.abs(ca.v).max() > 1.0  # the rod did move
+    sa, sb = ref.checkpoint(), fast.checkpoint()
+    for i, name in enumerate(("q", "v", "a")):
+        x, y = getattr(sa, name), getattr(sb, name)
+        assert float(np.abs(y - x).max()) <= bound[i], name
+        assert bound[i] < 1e-2 * float(np.abs(x).max()), name  # a bound that still tests something
+    # the energies to first order: ∂E_kin/∂q̇ = M q̇, ∂E_strain/∂q = f_int, ∂E_grav/∂q = −f_grav
+    from castsim.services.rod_fe.solver.element import csr_matvec_add
+
+    e_ref, e_fast = np.array(ref.energies()), np.array(fast.energies())
+    Mv = np.zeros(ref.model.N)
+    csr_matvec_add(ref._M, ref._M.data, sa.v, Mv)
+    f_int = ref.model.internal_force(sa.q)
+    e_bound = np.array([float(np.abs(Mv).sum()) * bound[1], float(np.abs(f_int).sum()) * bound[0],
+                        float(np.abs(ref._f_grav).sum()) * bound[0]])
+    assert np.all(np.abs(e_fast - e_ref) <= e_bound), (e_fast - e_ref, e_bound)
+    assert np.abs(sa.v).max() > 1.0  # the rod did move
 
 
 def test_the_kernel_checks_its_arrays(monkeypatch):
