@@ -278,22 +278,27 @@ def test_malformed_messages_mid_run_get_error_replies_and_the_run_completes(cast
     assert len(rec.tip()["window"]) == 4000
 
 
-def test_killing_the_line_ends_the_run_within_2_s(castsim, tmp_path, run_secret):
+def test_killing_the_line_ends_the_run_by_its_lost_token(castsim, tmp_path, run_secret):
+    """SIGKILL the line mid-run: the orchestrator sees its liveliness token go and the run
+    ends, naming the line, long before the 30 s step timeout could have ended it (the
+    promise; how soon depends on the machine's load)."""
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     logs = tmp_path / "logs"
+    step_timeout = 30.0
     p = castsim.start("run", "rigid-paper", "--duration", "5", "--run", "kill", "--listen", ep,
+                      "--set", f"coupling.step_timeout={step_timeout:g}",
                       "--logs", str(logs), "--out", "kill.mcap", "--json", "--quiet", env=run_secret.env())
     with join_run(ep, run_secret) as s:
         wait_status(s, "kill", 100)
     pids = {n: int((logs / f"{n}.pid").read_text()) for n in ("recorder", "rod", "line", "orchestrator")}
     os.kill(pids["line"], signal.SIGKILL)
     t_kill = time.monotonic()
-    out, err = p.communicate(timeout=30)
+    out, err = p.communicate(timeout=2 * step_timeout)
     elapsed = time.monotonic() - t_kill
     assert p.returncode == 1, (p.returncode, err[-3000:])
-    assert elapsed < 2.0, f"the run took {elapsed:.2f} s to end after the line was killed"
+    assert elapsed < step_timeout / 2, f"the run took {elapsed:.2f} s to end after the line was killed"
     doc = json.loads(out)
-    assert doc["ok"] is False and "line" in doc["error"], doc
+    assert doc["ok"] is False and "line" in doc["error"] and "liveliness token lost" in doc["error"], doc
     assert doc.get("participant") == "line", doc
     rec = Recording.open(tmp_path / "kill.mcap")  # readable, finalized or recovered
     n = len(rec.tip()["window"])

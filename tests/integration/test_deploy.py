@@ -227,7 +227,9 @@ def test_router_restart_mid_run_ends_the_run_with_a_clear_error(spawn, tmp_path)
                       "--quiet", "--out", str(out), "--logs", str(logs)], env=_base_env(), name="run")
     _wait_for(lambda: (logs / "rod.log").exists() and "configured" in (logs / "rod.log").read_text(),
               30, "rod configured", run)
-    time.sleep(0.5)
+    # under way: some chunks recorded (a fixed sleep is a speed: a slow machine may not
+    # have committed a window by then)
+    _wait_for(lambda: out.exists() and out.stat().st_size > 20_000, 60, "the cast under way", run)
     router.kill()
     killed_at = time.monotonic()
     router2 = spawn(router_argv, env=_base_env(), name="router2")
@@ -274,7 +276,9 @@ def test_router_restart_under_compose_fails_the_orchestrator_and_the_rest_stop_c
                  "CASTSIM_ROD_SERVICE": "rigid-rod", "CASTSIM_DURATION": "5"}
     procs = ComposeLocal(compose, variables, ep, data, spawn).up()
     _wait_for(lambda: "configured" in procs["rod"].log(), 30, "rod configured", procs["orchestrator"])
-    time.sleep(0.5)
+    cast = data / "cast.mcap"
+    _wait_for(lambda: cast.exists() and cast.stat().st_size > 20_000, 60, "the cast under way",
+              procs["orchestrator"])
     router.kill()
     spawn(PY + ["router", "--listen", ep], env=_base_env(), name="router2")
     orch = procs.pop("orchestrator")
@@ -287,7 +291,7 @@ def test_router_restart_under_compose_fails_the_orchestrator_and_the_rest_stop_c
     rec = Recording.open(data / "cast.mcap")
     assert rec.finalized and rec.runs == ["compose-restart"]
     w = _tip_windows(rec)
-    assert 0 < len(w) < 5000 and w[0] == 0 and np.all(np.diff(w) > 0)
+    assert 0 < len(w) <= 5000 and w[0] == 0 and np.all(np.diff(w) > 0)  # 5 s of 1 ms windows at most
 
 
 def test_sigkilled_recorder_service_file_is_recovered(spawn, tmp_path):

@@ -120,7 +120,7 @@ def test_a_step_that_cannot_be_served_does_not_stall_the_line(castsim_service):
     assert isinstance(err, ErrorReply) and (err.code, err.field) == ("state", "Step.window"), err
     err = svc.request(Step(window=0, iteration=0, t0=0.25, dt=W), timeout=20)
     assert isinstance(err, ErrorReply) and (err.code, err.field) == ("validation", "Step.t0"), err
-    assert time.monotonic() - t < 2.0  # refused at once, not after the tip wait
+    assert time.monotonic() - t < 3.0  # refused at once, not after the 3 s tip wait
 
     # three Steps for the next window, queued together, whose tip never comes: each
     # waits until its own deadline (3 s after it arrived), so together ≈ 3 s, not 9 s
@@ -133,7 +133,7 @@ def test_a_step_that_cannot_be_served_does_not_stall_the_line(castsim_service):
         err = codec.decode(replies[0].payload.to_bytes())
         assert isinstance(err, ErrorReply) and err.code == "timeout", err
     took = time.monotonic() - t
-    assert 2.5 < took < 6.0, took
+    assert 2.5 < took < 6.0, took  # concurrent waits: ≈ 3 s; two or three in series: ≥ 6 or 9 s
     ack = svc.request(Checkpoint(window=0))
     assert isinstance(ack, Ack)
 

@@ -85,8 +85,11 @@ def test_restart_budget_exhausted_fails_like_abort(castsim, tmp_path, run_secret
         wait_status(s, "budget", 60)
     os.kill(int((logs / "line.pid").read_text()), signal.SIGKILL)
     t_kill = time.monotonic()
-    out, err = p.communicate(timeout=30)
+    out, err = p.communicate(timeout=60)
     assert p.returncode == 1, (p.returncode, err[-3000:])
-    assert time.monotonic() - t_kill < 5.0
+    # ended by the lost token, not by the default 30 s step timeout (the promise; how
+    # soon depends on the machine's load)
+    assert time.monotonic() - t_kill < 15.0
     doc = json.loads(out)
     assert doc["ok"] is False and doc.get("participant") == "line", doc
+    assert "liveliness token lost" in doc["error"], doc

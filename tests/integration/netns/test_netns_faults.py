@@ -76,7 +76,11 @@ def test_a_link_cut_shorter_than_the_lease_heals_and_the_run_completes(lan, pki,
     rec = Recording.open(out)
     assert rec.finalized
     assert_same_cast(rec, ref)
-    assert stalled - before < 200  # the run waited for the line while its link was down
+    # the run waited for the line while its link was down: it can commit no window beyond
+    # those the line was granted before the cut (one-way run-ahead: at most CREDIT_AHEAD
+    # Steps of CREDIT windows beyond the one being committed, plus the Step under way)
+    from castsim.services.orchestrator.coupling import CREDIT, CREDIT_AHEAD
+    assert stalled - before <= (CREDIT_AHEAD + 1) * CREDIT
     report(f"line link cut {cut:.1f} s (< lease {LEASE_MS} ms) at window {before}: completed, equal to loopback; "
            f"10 windows further {resumed:.2f} s after the restore")
 

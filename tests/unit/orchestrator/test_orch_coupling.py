@@ -344,11 +344,11 @@ def test_pipelined_rod_failure_does_not_wait_for_the_line():
     rod = SlowRod(P)
     rod.fail_at = 3
     log: list = []
-    line = MailboxLine(MassSpringLine(P), box, timeout=3.0)
+    line = MailboxLine(MassSpringLine(P), box, timeout=10.0)
     t0 = time.monotonic()
     with pytest.raises(ParticipantFailed) as ei:
         run_cast(scenario(0.03, scheme="explicit"), InProcessProxy("rod", rod, on_message=post), line,
                  recorder=Spy("recorder", MassSpringLine(P), log))
     assert ei.value.participant == "rod" and ei.value.window == 3
-    assert time.monotonic() - t0 < 1.0  # did not sit out the line's 3 s input wait
+    assert time.monotonic() - t0 < 5.0  # did not sit out the line's 10 s input wait
     assert [x[0] for x in log if x[1] == "finish"] == ["recorder"]

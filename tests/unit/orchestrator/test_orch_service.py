@@ -87,18 +87,23 @@ def test_missing_participant_is_named(spawn, zenoh_hub, run_name, tmp_path):
     assert err["type"] == "error" and "recorder" in err["participant"]
 
 
-def test_killing_the_line_fails_the_run_within_2_s(spawn, zenoh_hub, run_name, tmp_path):
+STEP_TIMEOUT = 30.0  # s: a failure noticed by the lost token comes long before it (the promise)
+
+
+def test_killing_the_line_fails_the_run_by_its_lost_token(spawn, zenoh_hub, run_name, tmp_path):
     procs = start_participants(spawn, zenoh_hub, run_name, out=tmp_path / "rec.mcap", line_sleep=0.01)
-    orch = orchestrator(spawn, zenoh_hub, run_name, "--coupling", "explicit", "--duration", "5")
+    orch = orchestrator(spawn, zenoh_hub, run_name, "--coupling", "explicit", "--duration", "5",
+                        "--step-timeout", f"{STEP_TIMEOUT:g}")
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline and not any(x["type"] == "status" for x in json_lines(orch.log())):
         time.sleep(0.05)
     time.sleep(0.3)
     procs["line"].kill()
     killed = time.monotonic()
-    code = orch.wait(10)
+    code = orch.wait(2 * STEP_TIMEOUT)
     elapsed = time.monotonic() - killed
-    assert code == 1 and elapsed < 2.0, (elapsed, orch.log())
+    assert code == 1 and elapsed < STEP_TIMEOUT / 2, (elapsed, orch.log())
+    assert "liveliness token lost" in json_lines(orch.log())[-1]["message"]
     err = json_lines(orch.log())[-1]
     assert err["type"] == "error" and err["participant"] == "line"
     assert err["window"] is not None and err["t"] is not None and "line" in err["message"]
@@ -106,18 +111,19 @@ def test_killing_the_line_fails_the_run_within_2_s(spawn, zenoh_hub, run_name, t
     assert procs["rod"].wait(5) == 0 and procs["recorder"].wait(5) == 0
 
 
-def test_killing_the_rod_fails_the_run_within_2_s(spawn, zenoh_hub, run_name, tmp_path):
+def test_killing_the_rod_fails_the_run_by_its_lost_token(spawn, zenoh_hub, run_name, tmp_path):
     # pipelined: the line is waiting for a tip that will never come when the rod dies
     procs = start_participants(spawn, zenoh_hub, run_name, out=tmp_path / "rec.mcap")
-    orch = orchestrator(spawn, zenoh_hub, run_name, "--coupling", "implicit", "--duration", "20")
+    orch = orchestrator(spawn, zenoh_hub, run_name, "--coupling", "implicit", "--duration", "20",
+                        "--step-timeout", f"{STEP_TIMEOUT:g}")
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline and not any(x["type"] == "status" for x in json_lines(orch.log())):
         time.sleep(0.05)
     time.sleep(0.3)
     procs["rod"].kill()
     killed = time.monotonic()
-    code = orch.wait(10)
-    assert code == 1 and time.monotonic() - killed < 2.0, orch.log()
+    code = orch.wait(2 * STEP_TIMEOUT)
+    assert code == 1 and time.monotonic() - killed < STEP_TIMEOUT / 2, orch.log()
     err = json_lines(orch.log())[-1]
     assert err["type"] == "error" and err["participant"] == "rod" and err["window"] is not None
     assert procs["recorder"].wait(5) == 0

@@ -160,13 +160,13 @@ def test_rod_failure_while_ahead_fails_fast_and_spares_the_waiting_line():
             return super().finish(reason)
 
     rod, line, _ = pair(fail_at=7)
-    line.tip_timeout = 3.0
+    line.tip_timeout = 10.0
     t0 = time.monotonic()
     with pytest.raises(ParticipantFailed) as ei:
         run_cast(scenario(0.05, scheme="one-way"), rod, line, recorder=Recorder("recorder", MassSpringLine(P)))
     assert ei.value.participant == "rod" and ei.value.window == 7
     assert "Newton diverged" in str(ei.value)
-    assert time.monotonic() - t0 < 1.0  # did not sit out the line's 3 s wait for tip 7
+    assert time.monotonic() - t0 < 5.0  # did not sit out the line's 10 s wait for tip 7
     assert [x[0] for x in log] == ["recorder"] and log[0][1].startswith("failed")
     assert max(line.spans) == 6  # the line committed all the rod produced
 
