@@ -112,7 +112,7 @@ def test_signal_finalizes(spawn, zenoh_hub, run_name, tmp_path, sig):
     sent = publish_cast(zenoh_hub.session, run_name, windows=20)
     total = sum(len(v) for v in sent.values())
     # wait until the recorder has written everything (chunks are closed every 0.2 s)
-    deadline = time.monotonic() + 5.0
+    deadline = time.monotonic() + 30.0  # ends as soon as all is written
     while time.monotonic() < deadline:
         try:
             if Recording.open(out).message_count >= total:

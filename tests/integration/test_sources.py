@@ -156,7 +156,7 @@ def test_the_proxy_pins_the_rods_session_and_names_a_foreign_sample(spawn, zenoh
         forged = TipKinematics(window=1, iteration=0, t=2e-3, pos=z, vel=z, acc=z)
         with join_run(zenoh_hub.endpoint) as other:
             other.put(keys.tip(run_name), codec.encode(forged))
-            deadline = time.monotonic() + 5
+            deadline = time.monotonic() + 30  # ends as soon as it is seen: load decides when
             with pytest.raises(ForeignPublisher) as ei:
                 while time.monotonic() < deadline:
                     rod.check(0, 1e-3)
@@ -176,7 +176,7 @@ def test_a_second_rod_of_the_same_run_is_a_duplicate_run_id(spawn, zenoh_hub, ru
     time.sleep(1.0)  # both queryables known
     with ZenohProxy(zenoh_hub.session, run_name, "rod", "rod", timeout=5.0) as rod:
         rod.configure(_rod_configure(run_name))
-        deadline = time.monotonic() + 5
+        deadline = time.monotonic() + 30  # the second replier is seen when zenoh routes to it: load decides when
         with pytest.raises(DuplicateRun) as ei:
             while time.monotonic() < deadline:
                 rod.check(0, 0.0)

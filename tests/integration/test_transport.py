@@ -158,7 +158,7 @@ def test_sigterm_exits_cleanly(rod, run_name, zenoh_hub):
     assert proc.wait(10) == 0
     assert "stopping on SIGTERM" in proc.log()
     # the token is gone (undeclared on exit)
-    deadline = time.monotonic() + 2
+    deadline = time.monotonic() + 10  # ends as soon as it is gone
     while proxy.monitor.is_alive("rod") and time.monotonic() < deadline:
         time.sleep(0.02)
     assert not proxy.monitor.is_alive("rod")
@@ -222,7 +222,7 @@ def test_router_relays_between_clients(zenoh_router, run_name):
               b.declare_queryable(keys.ctl(run_name, "rod"),
                                   lambda q: q.reply(q.key_expr, b"pong:" + q.payload.to_bytes()))):
             tip = TipKinematics(window=0, iteration=0, t=0.5, pos=np.array([1.0, 2.0]), vel=np.zeros(2), acc=np.zeros(2))
-            deadline = time.monotonic() + 5
+            deadline = time.monotonic() + 30  # ends at the first delivery
             while not event.is_set() and time.monotonic() < deadline:
                 a.put(keys.tip(run_name), codec.encode(tip))
                 event.wait(0.1)

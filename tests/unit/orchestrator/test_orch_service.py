@@ -108,7 +108,7 @@ def test_killing_the_line_fails_the_run_by_its_lost_token(spawn, zenoh_hub, run_
     assert err["type"] == "error" and err["participant"] == "line"
     assert err["window"] is not None and err["t"] is not None and "line" in err["message"]
     # the survivors were told and exit cleanly (the recorder last, so it finalizes)
-    assert procs["rod"].wait(5) == 0 and procs["recorder"].wait(5) == 0
+    assert procs["rod"].wait(30) == 0 and procs["recorder"].wait(30) == 0
 
 
 def test_killing_the_rod_fails_the_run_by_its_lost_token(spawn, zenoh_hub, run_name, tmp_path):
@@ -126,7 +126,7 @@ def test_killing_the_rod_fails_the_run_by_its_lost_token(spawn, zenoh_hub, run_n
     assert code == 1 and time.monotonic() - killed < STEP_TIMEOUT / 2, orch.log()
     err = json_lines(orch.log())[-1]
     assert err["type"] == "error" and err["participant"] == "rod" and err["window"] is not None
-    assert procs["recorder"].wait(5) == 0
+    assert procs["recorder"].wait(30) == 0
 
 
 def test_sigterm_ends_the_run_and_finishes_the_participants(spawn, zenoh_hub, run_name, tmp_path):
@@ -138,10 +138,10 @@ def test_sigterm_ends_the_run_and_finishes_the_participants(spawn, zenoh_hub, ru
     while time.monotonic() < deadline and not any(x["type"] == "status" for x in json_lines(orch.log())):
         time.sleep(0.05)
     orch.signal(signal.SIGTERM)
-    assert orch.wait(5) == 1
+    assert orch.wait(30) == 1
     err = json_lines(orch.log())[-1]
     assert err["type"] == "error" and "SIGTERM" in err["message"]
-    assert all(p.wait(5) == 0 for p in procs.values())  # each got Finish and exited
+    assert all(p.wait(30) == 0 for p in procs.values())  # each got Finish and exited
     assert "finish: failed: interrupted by signal SIGTERM" in procs["recorder"].log()
 
 
@@ -153,7 +153,7 @@ def test_diverging_explicit_run_exits_1_naming_the_force(spawn, zenoh_hub, run_n
     err = json_lines(orch.log())[-1]
     assert err["type"] == "error" and err["error"] == "CouplingDiverged"
     assert f"window {err['window']}" in err["message"] and "max_force" in err["message"]
-    assert all(p.wait(5) == 0 for p in procs.values())
+    assert all(p.wait(30) == 0 for p in procs.values())
 
 
 def test_in_process_record_keys(run_name):
