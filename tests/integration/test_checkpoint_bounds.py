@@ -37,12 +37,15 @@ def _rss_bytes(pid: int) -> int:
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/<pid>/status")
+@pytest.mark.timeout(900)  # 600 Zenoh round trips to a 1000-element rod: minutes on a loaded machine
 def test_a_participant_keeps_only_the_checkpoints_the_orchestrator_can_restore(castsim_service):
     svc = castsim_service("rod", name="rod")
     base = load_scenario("flexible").configure(svc.run, "rod")
     # one rod step per window keeps the 300 windows quick; the state is what matters
     cfg = dataclasses.replace(base, section={**base.section, "n_elements": N_ELEMENTS, "dt": base.window})
-    assert isinstance(svc.request(cfg, timeout=30), Ack)
+    # a 1000-element Configure (statics, eigen-analysis) takes 5 s on a quiet machine and far
+    # longer under load: its time is not what this test is about
+    assert isinstance(svc.request(cfg, timeout=600), Ack)
     t0, w = cfg.t0, cfg.window
 
     rss: dict[int, int] = {}
