@@ -21,9 +21,24 @@ nothing a worker reports is taken for a metric. Cancelling (Ctrl-C, SIGTERM): th
 sets a `distributed.Event` that every running task polls (`POLL` s); each stops its
 ``castsim run`` (SIGTERM, which stops the cast's services and finalizes the recording,
 SIGKILL after `castsim.services.sweep.STOP_GRACE` s), the pending tasks are cancelled, and
-the client — and the LocalCluster it started — are closed. A Dask cluster runs whatever
-its clients submit (its protocol pickles tasks): connect only to a scheduler you trust,
-over TLS (Dask's own ``distributed.comm.tls`` settings) when it is not on this machine.
+the client — and the LocalCluster it started — are closed.
+
+A Dask cluster runs whatever its clients submit (its protocol pickles tasks), as the
+user of its workers, so who may connect decides who runs code here:
+
+- the LocalCluster speaks only TLS with credentials made for it
+  (`distributed.security.Security.temporary`: a key and self-signed certificate held in
+  memory, handed to the worker processes over their start-up pipe, never on disk); every
+  link — client, scheduler, nannies, workers — must present that certificate, so another
+  local user (or anyone) can neither submit a task nor talk to a worker;
+- it serves no HTTP: Dask's scheduler and workers always start an HTTP server (their
+  ``dashboard_address=None`` still binds :8787 — dask/distributed#7207, #8136), so
+  they start with no routes and their listeners are closed once the cluster is up
+  (`castsim.services.dask_no_http`); ``dashboard`` (``--dashboard ADDR``)
+  opts in to the scheduler's dashboard, plain HTTP, read-only, on that address;
+- a ``--scheduler`` is reached with Dask's own TLS settings (``distributed.comm.tls``:
+  the CA and this client's certificate and key); `check_scheduler` refuses one that is
+  not ``tls://`` unless ``insecure`` (``--insecure``).
 """
 from __future__ import annotations
 
@@ -41,7 +56,8 @@ from typing import Any, Callable, Mapping, Sequence
 
 from castsim.errors import SetupError
 
-__all__ = ["INSTALL_HINT", "require_dask", "run_case_task", "run_cases_dask", "MAX_RECORDING_BYTES", "POLL"]
+__all__ = ["INSTALL_HINT", "require_dask", "check_scheduler", "run_case_task", "run_cases_dask", "MAX_RECORDING_BYTES",
+           "POLL"]
 
 INSTALL_HINT = ('pip install "castsim[cluster]" (in a checkout: pip install -e ".[cluster]"), '
                 'which installs dask[distributed]')
@@ -58,6 +74,43 @@ def require_dask() -> None:
     except ImportError as exc:
         raise SetupError(f"--engine dask needs dask.distributed, which is not installed ({exc}): "
                          f"{INSTALL_HINT}") from None
+
+
+def check_scheduler(address: str, insecure: bool) -> str | None:
+    """`SetupError` (exit 2) for a ``--scheduler`` address that is not ``tls://`` without
+    ``insecure``; with it, the warning line to print (None for a TLS address)."""
+    if address.startswith("tls://"):
+        return None
+    if not insecure:
+        raise SetupError(f"--scheduler {address}: not a tls:// address; a Dask scheduler runs every task its "
+                         f"clients send, so castsim only connects over TLS (Dask's distributed.comm.tls "
+                         f"settings), or add --insecure for a trusted, isolated network")
+    return (f"warning: --insecure: {address} is neither encrypted nor authenticated; whoever reaches it runs "
+            f"code as its workers' user")
+
+
+def _security() -> Any:
+    """Temporary TLS credentials of a LocalCluster (`SetupError` without ``cryptography``)."""
+    from distributed.security import Security
+
+    try:
+        return Security.temporary()
+    except ImportError as exc:
+        raise SetupError(f"--engine dask needs the cryptography package for its LocalCluster's TLS "
+                         f"({exc}): {INSTALL_HINT}") from None
+
+
+def _scheduler_security(address: str) -> Any:
+    """Dask's `Security` from its config (``distributed.comm.tls``); for a ``tls://``
+    address `SetupError` unless it names a CA and this client's certificate."""
+    from distributed.security import Security
+
+    security = Security()
+    if address.startswith("tls://") and not (security.tls_ca_file and security.tls_client_cert):
+        raise SetupError(f"--scheduler {address}: no TLS credentials for the client: set Dask's "
+                         f"distributed.comm.tls.ca-file and distributed.comm.tls.client.cert (and .key), e.g. "
+                         f"DASK_DISTRIBUTED__COMM__TLS__CA_FILE, DASK_DISTRIBUTED__COMM__TLS__CLIENT__CERT")
+    return security
 
 
 def _child_env() -> dict[str, str]:
@@ -166,33 +219,47 @@ def _deliver(reply: Any, out: Path, return_recording: bool, max_bytes: int) -> t
 
 def run_cases_dask(cases: Sequence[Any], specs: Sequence[Mapping[str, Any]], *, scheduler: str | None,
                    parallel: int, on_done: Callable[[Any], None] | None = None,
-                   on_cluster: Callable[[str], None] | None = None) -> None:
+                   on_cluster: Callable[[str], None] | None = None, dashboard: str | None = None) -> None:
     """Submit one `run_case_task` per case (``specs[i]`` for ``cases[i]``, a
     `castsim.services.sweep.Case`) and fill in each case's ``result`` as it completes
-    (``on_done(case)``). ``scheduler``: a Dask scheduler address, or None for a
-    `LocalCluster` of ``parallel`` worker processes; ``on_cluster(description)`` is told
-    which. On any exception (KeyboardInterrupt included) the running casts are stopped,
-    the rest cancelled, the client and cluster closed, and the exception goes on."""
+    (``on_done(case)``). ``scheduler``: a Dask scheduler address (checked by the caller,
+    `check_scheduler`), or None for a TLS `LocalCluster` of ``parallel`` worker processes
+    on 127.0.0.1 serving its dashboard on ``dashboard`` (HOST:PORT) or no HTTP at all;
+    ``on_cluster(description)`` is told which. On any exception (KeyboardInterrupt
+    included) the running casts are stopped, the rest cancelled, the client and cluster
+    closed, and the exception goes on."""
     require_dask()
+    import dask
     from distributed import Client, Event, LocalCluster, as_completed
 
     from castsim.services.sweep import STOP_GRACE
 
     token = uuid.uuid4().hex[:12]
-    cluster = None
+    cluster = client = None
     try:
         if scheduler is None:
-            cluster = LocalCluster(n_workers=parallel, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address=None, silence_logs=logging.ERROR)
+            from castsim.services.dask_no_http import NO_ROUTES, QUIET_ADDRESS, close_http
+
+            with dask.config.set({} if dashboard else NO_ROUTES):
+                cluster = LocalCluster(n_workers=parallel, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                       protocol="tls", security=_security(), dashboard_address=dashboard,
+                                       scheduler_kwargs=None if dashboard else {"dashboard_address": QUIET_ADDRESS},
+                                       silence_logs=logging.ERROR)
             client = Client(cluster)
-            where = f"a LocalCluster of {parallel} worker process{'es' if parallel > 1 else ''} ({cluster.scheduler_address})"
+            close_http(cluster, client, scheduler=dashboard is None)
+            where = (f"a LocalCluster of {parallel} worker process{'es' if parallel > 1 else ''} "
+                     f"({cluster.scheduler_address}, TLS with temporary credentials"
+                     + (f", dashboard {cluster.dashboard_link})" if dashboard else ", no dashboard)"))
         else:
+            security = _scheduler_security(scheduler)
             try:
-                client = Client(scheduler, timeout=CONNECT_TIMEOUT)
-            except (OSError, TimeoutError, ValueError) as exc:
+                client = Client(scheduler, timeout=CONNECT_TIMEOUT, security=security)
+            except (OSError, TimeoutError, ValueError, TypeError) as exc:
                 raise SetupError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
             where = f"the Dask scheduler at {scheduler}"
     except BaseException:
+        if client is not None:
+            client.close()
         if cluster is not None:
             cluster.close()
         raise

@@ -5,7 +5,8 @@ table, a CSV with every metric, a plot.
         [--out-dir DIR] [--run-prefix ID] [--duration S] [--timeout S] [--json]
         [--csv FILE] [--plot METRIC [--plot-out FILE]] [--resume] [--force]
         [--zenoh | --connect ENDPOINT [--tls-* ... --user NAME --password-file FILE]]
-        [--engine local|dask [--scheduler ADDR] [--return-recordings]]
+        [--engine local|dask [--scheduler tls://ADDR [--insecure]] [--dashboard HOST:PORT]
+        [--return-recordings]]
 
 The cases are the Cartesian product of the ``--set`` lists (values are TOML, split at
 top-level commas: ``--set line.length=8,10,12``, ``--set 'rod.model="fe","rigid"'``); a
@@ -16,7 +17,10 @@ varied keys' last parts and values (``length=8,alpha_deg_s3=80000.0.mcap``); at 
 run at once. By default each cast runs in one process (``castsim run --in-process``:
 no Zenoh start-up); ``--zenoh`` co-simulates each over its own embedded peer network,
 ``--connect`` over that router (the run ids keep them apart). ``--engine dask`` runs
-every case as a task on a Dask cluster (`castsim.services.sweep_dask`).
+every case as a task on a Dask cluster (`castsim.services.sweep_dask`): its own
+LocalCluster over TLS with temporary credentials and no HTTP listener (``--dashboard``
+opts in), or ``--scheduler tls://...`` (a plain ``tcp://`` one only with ``--insecure``,
+which warns: a Dask scheduler runs whatever its clients send).
 
 Output: progress per case on stderr; a table on stdout (``--json``: exactly one JSON
 object ``{"ok", "cases": [...], "rows": [...], ...}``); the CSV ``--csv`` (default
@@ -70,6 +74,14 @@ def _metric_name(text: str) -> str:
     return text
 
 
+def _host_port(text: str) -> str:
+    """argparse type of ``--dashboard``: HOST:PORT (a port in 0..65535; 0: any free one)."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or int(port) > 65535:
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT (e.g. 127.0.0.1:8787), got {text!r}")
+    return text
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from castsim.protocol.session import endpoint as _endpoint
     p.add_argument("scenario", nargs="?", default=None, metavar="SCENARIO",
@@ -118,8 +130,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="local (default): child processes on this machine; dask: one task per case on a "
                         "Dask distributed cluster (needs the cluster extra: pip install 'castsim[cluster]')")
     x.add_argument("--scheduler", default=None, metavar="ADDR",
-                   help="with --engine dask: the scheduler, e.g. tcp://HOST:8786 (default: a LocalCluster "
-                        "on this machine with --parallel worker processes)")
+                   help="with --engine dask: the scheduler, tls://HOST:8786, reached with Dask's TLS settings "
+                        "(distributed.comm.tls: CA, client certificate and key; default: a LocalCluster on "
+                        "this machine with --parallel worker processes, TLS with temporary credentials)")
+    x.add_argument("--insecure", action="store_true",
+                   help="with --scheduler: allow a scheduler without TLS (tcp://...), with a warning: "
+                        "whoever can reach it runs code as its workers' user")
+    x.add_argument("--dashboard", type=_host_port, default=None, metavar="HOST:PORT",
+                   help="with --engine dask and no --scheduler: serve the LocalCluster's Dask dashboard "
+                        "(plain HTTP, read-only, no login) on HOST:PORT (default: no HTTP listener at all)")
     x.add_argument("--return-recordings", action="store_true",
                    help="with --engine dask: workers send each recording back and this machine writes it "
                         "to DIR (default: workers write to DIR themselves, which they must share)")
@@ -130,14 +149,23 @@ def _check_flags(args: argparse.Namespace) -> None:
     """SetupError for flags that cannot work together."""
     if args.in_process and (args.zenoh or args.connect):
         raise SetupError("--in-process (no Zenoh) and --zenoh/--connect (co-simulated) exclude each other")
-    if args.engine != "dask" and (args.scheduler or args.return_recordings):
-        raise SetupError("--scheduler and --return-recordings need --engine dask")
+    if args.engine != "dask" and (args.scheduler or args.return_recordings or args.dashboard):
+        raise SetupError("--scheduler, --dashboard and --return-recordings need --engine dask")
+    if args.insecure and not args.scheduler:
+        raise SetupError("--insecure is for a --scheduler without TLS: the LocalCluster always uses TLS")
+    if args.dashboard and args.scheduler:
+        raise SetupError("--dashboard is for the LocalCluster (no --scheduler): the scheduler at "
+                         f"{args.scheduler} serves its own")
     if args.engine == "dask":
         if args.connect:
             raise SetupError("--connect is for the local engine: with --engine dask every task co-simulates on "
                              "its own embedded network (--zenoh) or runs in one process")
-        from castsim.services.sweep_dask import require_dask
+        from castsim.services.sweep_dask import check_scheduler, require_dask
         require_dask()
+        if args.scheduler:
+            warning = check_scheduler(args.scheduler, args.insecure)
+            if warning:
+                print(f"castsim sweep: {warning}", file=sys.stderr, flush=True)
     if args.plot_out is not None and args.plot is None:
         raise SetupError("--plot-out needs --plot METRIC")
 
@@ -247,7 +275,8 @@ def main(args: argparse.Namespace) -> int:
                       "out": str(c.out.resolve()), "return_recording": args.return_recordings,
                       "timeout": None if zenoh else args.timeout, "max_bytes": MAX_RECORDING_BYTES} for c in todo]
             run_cases_dask(todo, specs, scheduler=args.scheduler, parallel=args.parallel, on_done=on_done,
-                           on_cluster=lambda d: print(f"castsim sweep: Dask: {d}", file=sys.stderr, flush=True))
+                           on_cluster=lambda d: print(f"castsim sweep: Dask: {d}", file=sys.stderr, flush=True),
+                           dashboard=args.dashboard)
         else:
             run_cases(todo, lambda c: c.argv(args.scenario, timeout=args.timeout if zenoh else None,
                                              in_process=not zenoh, network=network,

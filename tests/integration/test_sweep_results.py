@@ -7,7 +7,8 @@ hold their case's scenario; the CSV has one row per case whose metric cells equa
 `recording_metrics` of that case's recording (empty for the failed case, which carries its
 error); the plot is written; ``--resume`` re-runs only the failed case and leaves the
 CSV as it was; a changed scenario is refused on ``--resume``. The same sweep on the Dask
-engine — on a LocalCluster the test starts, its workers writing to the shared folder or
+engine — on a TLS LocalCluster the test starts (``--scheduler tls://`` with Dask's TLS
+settings in the environment), its workers writing to the shared folder or
 streaming the recordings back — gives the same CSV values, and ``--resume`` works there
 too; Ctrl-C stops a sweep's casts (either engine) and the LocalCluster it started (the README's
 sweep block, `test_readme_design`, runs that path to completion); without dask.distributed ``--engine dask`` exits 2 saying what to install.
@@ -135,18 +136,31 @@ needs_dask = pytest.mark.skipif(not _have_dask(), reason="dask[distributed] is n
 
 
 @pytest.fixture(scope="module")
-def dask_scheduler():
-    """A LocalCluster started by the test (2 worker processes): its scheduler address."""
+def dask_scheduler(tmp_path_factory):
+    """A LocalCluster started by the test (2 worker processes, TLS with temporary
+    credentials): its tls:// scheduler address and the environment that gives a sweep
+    the credentials (Dask's DASK_DISTRIBUTED__COMM__TLS__* settings, files 0600)."""
     if not _have_dask():
         pytest.skip("dask[distributed] is not installed")
     import logging
 
     from distributed import LocalCluster
+    from distributed.security import Security
 
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=logging.ERROR)
+    sec = Security.temporary()
+    d = tmp_path_factory.mktemp("dask-tls")
+    cert, key = d / "cert.pem", d / "key.pem"
+    for f, text in ((cert, sec.tls_client_cert), (key, sec.tls_client_key)):
+        f.touch(mode=0o600)
+        f.write_text(text)
+    env = _env()
+    env.update(DASK_DISTRIBUTED__COMM__TLS__CA_FILE=str(cert), DASK_DISTRIBUTED__COMM__TLS__CLIENT__CERT=str(cert),
+               DASK_DISTRIBUTED__COMM__TLS__CLIENT__KEY=str(key))
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, protocol="tls", host="127.0.0.1",
+                           security=sec, dashboard_address=None, silence_logs=logging.ERROR)
     try:
-        yield cluster.scheduler_address
+        assert cluster.scheduler_address.startswith("tls://")
+        yield cluster.scheduler_address, env
     finally:
         cluster.close()
 
@@ -154,7 +168,8 @@ def dask_scheduler():
 @needs_dask
 def test_dask_workers_writing_to_the_shared_folder_give_the_local_results(local, dask_scheduler, tmp_path):
     d, _ = local
-    r = sweep(tmp_path, "-o", "dk", "--json", "--engine", "dask", "--scheduler", dask_scheduler)
+    address, env = dask_scheduler
+    r = sweep(tmp_path, "-o", "dk", "--json", "--engine", "dask", "--scheduler", address, env=env)
     assert r.returncode == 1, r.stdout + r.stderr
     doc = json.loads(r.stdout)
     assert doc["engine"] == "dask" and [c["ok"] for c in doc["cases"]] == [True, True, False]
@@ -167,16 +182,17 @@ def test_dask_workers_writing_to_the_shared_folder_give_the_local_results(local,
 @needs_dask
 def test_dask_scheduler_with_recordings_sent_back_and_resume(local, dask_scheduler, tmp_path):
     d, _ = local
-    r = sweep(tmp_path, "-o", "back", "--json", "--engine", "dask", "--scheduler", dask_scheduler,
-              "--return-recordings")
+    address, env = dask_scheduler
+    r = sweep(tmp_path, "-o", "back", "--json", "--engine", "dask", "--scheduler", address,
+              "--return-recordings", env=env)
     assert r.returncode == 1, r.stdout + r.stderr
-    assert f"the Dask scheduler at {dask_scheduler}" in r.stderr
+    assert f"the Dask scheduler at {address}" in r.stderr
     rows = read_csv(tmp_path / "back" / "sweep.csv")
     assert _metric_cells(rows) == _metric_cells(read_csv(d / "sw" / "sweep.csv"))
     for n in NAMES[:2]:  # the client wrote what the workers sent back
         assert Recording.open(tmp_path / "back" / f"{n}.mcap").ending == "completed"
     mtimes = {n: (tmp_path / "back" / f"{n}.mcap").stat().st_mtime_ns for n in NAMES[:2]}
-    r = sweep(tmp_path, "-o", "back", "--json", "--engine", "dask", "--scheduler", dask_scheduler, "--resume")
+    r = sweep(tmp_path, "-o", "back", "--json", "--engine", "dask", "--scheduler", address, "--resume", env=env)
     assert r.returncode == 1, r.stdout + r.stderr
     assert [c["resumed"] for c in json.loads(r.stdout)["cases"]] == [True, True, False]
     assert {n: (tmp_path / "back" / f"{n}.mcap").stat().st_mtime_ns for n in NAMES[:2]} == mtimes
@@ -186,9 +202,10 @@ def test_dask_scheduler_with_recordings_sent_back_and_resume(local, dask_schedul
 @needs_dask
 def test_dask_task_co_simulates_over_its_own_zenoh_network(local, dask_scheduler, tmp_path):
     d, _ = local
+    address, env = dask_scheduler
     r = subprocess.run(PY + ["sweep", "rigid", "--set", "line.integrator=sdirk2", "--duration", "0.05", "-o", "z",
-                             "--json", "--engine", "dask", "--scheduler", dask_scheduler, "--zenoh"],
-                       cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=120)
+                             "--json", "--engine", "dask", "--scheduler", address, "--zenoh"],
+                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     doc = json.loads(r.stdout)
     case = doc["cases"][0]
@@ -272,12 +289,13 @@ def test_without_dask_the_engine_says_what_to_install(tmp_path):
 
 
 @pytest.mark.parametrize("flags, words", [
-    (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler and --return-recordings need --engine dask"),
+    (["--scheduler", "tls://127.0.0.1:1"], "--scheduler, --dashboard and --return-recordings need --engine dask"),
+    (["--dashboard", "127.0.0.1:0"], "need --engine dask"),
     (["--return-recordings"], "need --engine dask"),
     (["--in-process", "--zenoh"], "exclude each other"),
     (["--plot-out", "p.png"], "--plot-out needs --plot METRIC"),
     (["--engine", "dask", "--connect", "tcp/127.0.0.1:7447"], "--connect is for the local engine"),
-], ids=["scheduler", "return", "in-process-zenoh", "plot-out", "dask-connect"])
+], ids=["scheduler", "dashboard", "return", "in-process-zenoh", "plot-out", "dask-connect"])
 def test_flags_that_cannot_work_together_are_refused(flags, words, tmp_path, capsys):
     from castsim.services import cli
 
