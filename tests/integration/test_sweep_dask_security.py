@@ -15,6 +15,7 @@ is refused (exit 2, one line) unless ``--insecure``, which warns.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -149,6 +150,40 @@ def _answers_http(port: int) -> bool:
     return head.startswith(b"HTTP/")
 
 
+@contextlib.contextmanager
+def _paused_sweep(cwd: Path, args: list[str]):
+    """Start ``castsim sweep`` (SWEEP + args), wait for its first cast and SIGSTOP it, so
+    the cluster is up for as long as the block runs: yields (Popen, the TCP ports its
+    processes listen on); then SIGCONT and wait for the sweep (``p.result`` = (stdout,
+    stderr))."""
+    prefix = f"dksec{os.getpid()}"
+    p = subprocess.Popen(PY + SWEEP + ["--run-prefix", prefix, *args], cwd=cwd, env=_env(),
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        cast = None
+        deadline = time.monotonic() + 120
+        while cast is None and time.monotonic() < deadline and p.poll() is None:
+            for q in _tree(p.pid) - {p.pid}:
+                try:
+                    if f"{prefix}-0" in Path(f"/proc/{q}/cmdline").read_bytes().decode(errors="replace"):
+                        cast = q
+                        break
+                except OSError:
+                    continue
+            time.sleep(0.02)
+        assert cast is not None, "the sweep's cast never started"
+        os.kill(cast, signal.SIGSTOP)
+        try:
+            yield p, _listening_ports(_tree(p.pid))
+        finally:
+            os.kill(cast, signal.SIGCONT)
+        p.result = p.communicate(timeout=150)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+
+
 # ------------------------------------------------------------------------ the tests
 def test_another_user_cannot_run_a_task_on_a_dask_sweep_and_its_results_are_unchanged(intruder, tmp_path):
     root_only = tmp_path / "root-only"
@@ -172,39 +207,13 @@ def test_another_user_cannot_run_a_task_on_a_dask_sweep_and_its_results_are_unch
                               capture_output=True, text=True, timeout=150)
     assert baseline.returncode == 0, baseline.stderr
 
-    prefix = f"dkatk{os.getpid()}"
-    p = subprocess.Popen(PY + SWEEP + ["-o", "dk", "--json", "--engine", "dask", "--parallel", "1",
-                                       "--run-prefix", prefix],
-                         cwd=tmp_path, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     marker = root_only / "pwned"
-    try:
-        cast = None
-        deadline = time.monotonic() + 120
-        while cast is None and time.monotonic() < deadline and p.poll() is None:
-            for q in _tree(p.pid) - {p.pid}:
-                try:
-                    if f"{prefix}-0" in Path(f"/proc/{q}/cmdline").read_bytes().decode(errors="replace"):
-                        cast = q
-                        break
-                except OSError:
-                    continue
-            time.sleep(0.02)
-        assert cast is not None, "the sweep's cast never started"
-        os.kill(cast, signal.SIGSTOP)  # the cluster stays up while the attack runs
-        try:
-            tree = _tree(p.pid)
-            ports = _listening_ports(tree)
-            assert ports, "the sweep's cluster has no listener"
-            assert 8787 not in ports
-            assert not [q for q in ports if _answers_http(q)], "a listener of the sweep answers HTTP"
-            attempts = _attack(intruder, sorted(ports), marker)
-        finally:
-            os.kill(cast, signal.SIGCONT)
-        out, err = p.communicate(timeout=150)
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+    with _paused_sweep(tmp_path, ["-o", "dk", "--json", "--engine", "dask", "--parallel", "1"]) as (p, ports):
+        assert ports, "the sweep's cluster has no listener"
+        assert 8787 not in ports
+        assert not [q for q in ports if _answers_http(q)], "a listener of the sweep answers HTTP"
+        attempts = _attack(intruder, sorted(ports), marker)
+    out, err = p.result
     assert len(attempts) == 3 * len(ports)
     assert not [a for a in attempts if a["connected"] or a["ran"]], attempts
     # refused at the link (reset, TLS alert), not some other failure, and at once, not by the attacker's patience
@@ -217,6 +226,16 @@ def test_another_user_cannot_run_a_task_on_a_dask_sweep_and_its_results_are_unch
     skip = {"recording"}
     assert ([{k: v for k, v in r.items() if k not in skip} for r in read_csv(tmp_path / "dk" / "sweep.csv")]
             == [{k: v for k, v in r.items() if k not in skip} for r in read_csv(tmp_path / "local" / "sweep.csv")])
+
+
+def test_the_dashboard_is_served_only_when_asked(tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with _paused_sweep(tmp_path, ["-o", "dk", "--engine", "dask", "--dashboard", f"127.0.0.1:{port}"]) as (p, ports):
+        assert [q for q in ports if _answers_http(q)] == [port]  # the dashboard, and no other HTTP listener
+    _out, err = p.result
+    assert p.returncode == 0 and f"dashboard http://127.0.0.1:{port}/status" in err, err
 
 
 @pytest.mark.parametrize("flags, code, words", [
