@@ -10,8 +10,9 @@ alert "certificate required" / "unknown ca"), no MARKER, no listener answers HTT
 none is on :8787 (the sweep serves no dashboard), and the sweep's CSV equals a local-engine
 run of the same case. The same attacker against a LocalCluster as the sweep made it
 before (plain TCP, ``dashboard_address=None``) runs its task and finds an HTTP server:
-the control that the attack and the HTTP probe can fail. Also: ``--scheduler tcp://``
-is refused (exit 2, one line) unless ``--insecure``, which warns.
+the control that the attack and the HTTP probe can fail. ``--dashboard HOST:PORT``
+serves HTTP on that port only. ``--scheduler tcp://`` is refused (exit 2, one line)
+unless ``--insecure``, which warns and then runs the sweep there.
 """
 from __future__ import annotations
 
@@ -179,9 +180,13 @@ def _paused_sweep(cwd: Path, args: list[str]):
             os.kill(cast, signal.SIGCONT)
         p.result = p.communicate(timeout=150)
     finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+        if p.poll() is None:  # the test failed: stop the sweep as Ctrl-C would (its casts, its cluster)
+            p.terminate()
+            try:
+                p.wait(60)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
 
 
 # ------------------------------------------------------------------------ the tests
@@ -198,8 +203,9 @@ def test_another_user_cannot_run_a_task_on_a_dask_sweep_and_its_results_are_unch
         port = int(control.scheduler_address.rsplit(":", 1)[1])
         ran = [a for a in _attack(intruder, [port], root_only / "control") if a["ran"]]
         assert ran and (root_only / "control").exists(), "the control attack failed: the test could not fail"
-        http = _listening_ports({os.getpid()}) - {port}
-        assert any(_answers_http(p) for p in http), "the control serves no HTTP: the probe could not fail"
+        http = control.scheduler.http_server.port  # dashboard_address=None, and yet (8787 when free)
+        assert http in _listening_ports({os.getpid()}) and _answers_http(http), \
+            "the control serves no HTTP: the probe could not fail"
     finally:
         control.close()
 
@@ -254,14 +260,17 @@ def test_a_scheduler_without_tls_is_refused(flags, code, words, tmp_path):
 
 
 def test_insecure_allows_a_plain_scheduler_with_a_warning(tmp_path):
-    with socket.socket() as s:  # a port nothing listens on: the connection fails after the warning
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    r = subprocess.run(PY + SWEEP + ["-o", "x", "--engine", "dask", "--scheduler", f"tcp://127.0.0.1:{port}",
-                                     "--insecure"], cwd=tmp_path, env=_env(), capture_output=True, text=True,
-                       timeout=90)
-    lines = r.stderr.strip().splitlines()
-    assert lines[0].startswith(f"castsim sweep: warning: --insecure: tcp://127.0.0.1:{port} is neither encrypted "
-                               "nor authenticated"), r.stderr
-    assert r.returncode == 2 and f"--scheduler tcp://127.0.0.1:{port}: cannot connect" in lines[-1], r.stderr
-    assert "Traceback" not in r.stderr
+    from distributed import LocalCluster
+
+    cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp://",
+                           host="127.0.0.1", dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
+    try:
+        address = cluster.scheduler_address
+        r = subprocess.run(PY + SWEEP + ["-o", "x", "--json", "--engine", "dask", "--scheduler", address,
+                                         "--insecure"], cwd=tmp_path, env=_env(), capture_output=True, text=True,
+                           timeout=150)
+    finally:
+        cluster.close()
+    assert r.stderr.startswith(f"castsim sweep: warning: --insecure: {address} is neither encrypted nor "
+                               "authenticated"), r.stderr
+    assert r.returncode == 0 and [c["ok"] for c in json.loads(r.stdout)["cases"]] == [True], r.stderr
