@@ -257,7 +257,11 @@ def test_ctrl_c_stops_a_sweep_its_casts_and_its_cluster(engine, tmp_path):
                        if _alive(q)]
             time.sleep(0.3)
         assert running, "no cast started"
-        time.sleep(1.0)
+        # the cast under way (chunks recorded): a fixed sleep is a speed
+        first = tmp_path / "ci" / "length=8.mcap"
+        while time.monotonic() < deadline and not (first.exists() and first.stat().st_size > 20_000):
+            assert p.poll() is None, p.communicate()[1]
+            time.sleep(0.1)
         family = _descendants(p.pid)
         p.send_signal(signal.SIGINT)
         out, err = p.communicate(timeout=60)
