@@ -23,10 +23,16 @@ def key_value(text: str) -> tuple[str, Any]:
     if "=" not in text:
         raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. line.dt=5e-4), got {text!r}")
     key, raw = text.split("=", 1)
+    from castsim.services.toml_depth import MAX_DEPTH, depth
+
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
+    except RecursionError:  # tomllib recurses per level: [[[[... runs out of stack
+        raise argparse.ArgumentTypeError(f"{key.strip()}: value nested deeper than {MAX_DEPTH} levels") from None
     except tomllib.TOMLDecodeError:
         value = raw  # a bare string, e.g. coupling.scheme=implicit
+    if depth(value) > MAX_DEPTH:
+        raise argparse.ArgumentTypeError(f"{key.strip()}: value nested deeper than {MAX_DEPTH} levels")
     return key.strip(), value
 
 

@@ -240,7 +240,7 @@ def launch(scenario, *, run: str, out: Path, log_dir: Path,
     restart_args = ["--on-failure", "restart", "--max-restarts", str(int(max_restarts))] if restart else []
     # named after the scenario: the recorder takes the file's stem as the name until
     # the orchestrator's Configure supplies it
-    scen_file = log_dir / (re.sub(r"[^A-Za-z0-9_.-]", "_", scenario.name) or "scenario")
+    scen_file = log_dir / (re.sub(r"[^A-Za-z0-9_.-]", "_", scenario.name)[:100] or "scenario")  # a file name <= 255 bytes
     scen_file = scen_file.with_name(scen_file.name + ".toml")
     scen_file.write_text(scenario.source, encoding="utf-8")
     secret = None

@@ -35,6 +35,7 @@ from typing import Any, Callable, Mapping
 
 from castsim.protocol.messages import Configure
 from castsim.errors import ScenarioError
+from castsim.services import toml_depth
 from castsim.services.drive import DriveError, RobsonDrive
 from castsim.services.units import UnitError, parse_length
 
@@ -77,6 +78,15 @@ def _one_line(v: str) -> str | None:
     if "\n" in v or "\r" in v or not v.strip():
         return "must be one non-empty line"
     return None if len(v) <= 200 else f"must be at most 200 characters, got {len(v)}"
+
+
+MAX_NAME = 100   # characters of run.name: it names the run's log files (a file name: <= 255 bytes)
+
+
+def _run_name(v: str) -> str | None:
+    if not v.strip() or any(not c.isprintable() for c in v):
+        return "must be one line of printable characters, not empty"
+    return None if len(v) <= MAX_NAME else f"must be at most {MAX_NAME} characters, got {len(v)}"
 
 
 def _choice(*options: str) -> Callable[[Any], str | None]:
@@ -132,7 +142,7 @@ LINE_INTEGRATORS = ("rk4", "adaptive", "sdirk2", "sdirk3", "midpoint")
 LINE_FIXED_STEP = ("rk4", "sdirk2", "sdirk3", "midpoint")
 
 RUN_KEYS: dict[str, Spec] = {
-    "name": ("str", None, None),                       # default: the file's stem
+    "name": ("str", None, _run_name),                  # default: the file's stem; 1-100 printable characters
     "description": ("str", None, _one_line),           # one line (≤ 200 chars), shown by `castsim scenarios`
     "duration": ("float", REQUIRED, _range(0.0, MAX_DURATION, lo_open=True, unit="s")),
 }
@@ -624,7 +634,7 @@ class Scenario:
         a unit (in m), and, for a rod given by stations, the sections it became (SI)."""
         out = [f"# warning: {w}" for w in self.warnings]
         out += [f"# {k} = {json.dumps(text, ensure_ascii=False)} -> {m:.6g} m" for k, text, m in self.conversions]
-        if "stations" in tomllib.loads(self.source).get("rod", {}) and self.rod.get("model") == "fe":
+        if "stations" in toml_depth.loads(self.source).get("rod", {}) and self.rod.get("model") == "fe":
             ov = self.rod["overlap"]
             out.append(f"# [[rod.stations]] -> {len(self.rod['sections'])} sections (SI), overlaps {ov} m:")
             for s in self.rod["sections"]:
@@ -671,7 +681,7 @@ class Scenario:
         if not overrides:
             return self
         where = str(self.path) if self.path is not None else "<string>"
-        data = tomllib.loads(self.source)
+        data = toml_depth.loads(self.source)
         for key, value in overrides.items():
             _set_dotted(data, key, value, where)
         applied = ", ".join(f"{k} = {_toml_value(v)}" for k, v in overrides.items())
@@ -722,7 +732,7 @@ def _build(data: Mapping[str, Any], text: str, where: str, path: Path | None, st
 def loads_scenario(text: str, path: str = "<string>") -> Scenario:
     """Parse and validate scenario TOML ``text``; ``path`` names it in error messages."""
     try:
-        data = tomllib.loads(text)
+        data = toml_depth.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(path, "(toml)", f"not valid TOML: {e}") from e
     p = None if path.startswith("<") else Path(path)
