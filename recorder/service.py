@@ -266,7 +266,7 @@ class RecorderService:
                 self._drain_until(expected)
             else:
                 self._drain()
-            info = self._close(f"finish: {msg.reason}")
+            info = self._close(f"finish: {self._finish_reason(msg.reason)}")
             info.update(self._delivery_info())
             metrics = self._metrics()
             if metrics is not None:
@@ -357,6 +357,17 @@ class RecorderService:
         with self._foreign_lock:
             foreign = dict(self._foreign)
         return {"written": self.recorder.counts, "foreign": foreign}
+
+    def _finish_reason(self, reason: str) -> str:
+        """The ending a Finish gives the file: ``reason``, or "failed: ..." when the recorder
+        refused a foreign message (that ends the run, exit 1: the file must not say completed)."""
+        with self._foreign_lock:
+            foreign = dict(self._foreign)
+        if not foreign:
+            return reason
+        key, count = max(foreign.items(), key=lambda kv: kv[1])
+        return (f"failed: foreign publisher on {key}: the recorder refused {count} message(s) from a "
+                f"session that is not the run's ({sum(foreign.values())} on {len(foreign)} key(s))")
 
     def _add_scenario(self, toml_text: str, name: str) -> None:
         # --scenario and the orchestrator's Configure usually carry the same scenario:

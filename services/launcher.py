@@ -242,13 +242,24 @@ def launch(scenario, *, run: str, out: Path, log_dir: Path,
     # the orchestrator's Configure supplies it
     scen_file = log_dir / (re.sub(r"[^A-Za-z0-9_.-]", "_", scenario.name)[:100] or "scenario")  # a file name <= 255 bytes
     scen_file = scen_file.with_name(scen_file.name + ".toml")
-    scen_file.write_text(scenario.source, encoding="utf-8")
+    from castsim import log_files
+    log_files.check_dir(log_dir)  # refused (UnsafeFile, exit 2) before anything is written
+    for name in ("recorder", "rod", "line", "orchestrator"):  # a planted link: refused before anything starts
+        for suffix in (".log", ".pid"):
+            log_files.check_new(log_dir / f"{name}{suffix}")
+    log_files.write_new(scen_file, scenario.source)
     secret = None
+    from castsim import stale_dirs
+    stale_dirs.remove_stale()  # what a SIGKILLed launcher left (castsim-secret-*, castsim-run-*)
     if network is None:
         from castsim.protocol.auth import embedded_secret
         try:  # the per-run secret that closes the embedded network
             secret = embedded_secret()
-        except ValueError as exc:
+            if secret.private_dir is not None:
+                stale_dirs.mark(secret.private_dir)
+        except (ValueError, OSError) as exc:
+            if secret is not None:
+                secret.cleanup()
             raise LaunchFailed(str(exc)) from None
         try:
             hub, endpoint = _open_hub(listen, secret=secret)

@@ -117,7 +117,8 @@ def spawn(argv: Sequence[str], **popen: Any) -> subprocess.Popen:
 # ------------------------------------------------------------------ the process
 class ChildProcess:
     """A child process: ``name``, ``argv``, its output in ``log_path`` (stdout and stderr,
-    unless ``start`` is told otherwise), its pid in ``pid_path`` (both optional).
+    unless ``start`` is told otherwise), its pid in ``pid_path`` (both optional; created
+    with `castsim.log_files`, which refuses a symlink or another user's file there).
 
     ``own_group``: start it in a new session (its own process group); then `stop` signals
     the whole group (a wrapper script and what it started) and reaps what is left of it.
@@ -138,9 +139,11 @@ class ChildProcess:
         """Start (or start again) the process. ``stdout``/``stderr``: a Popen target
         (e.g. ``subprocess.PIPE``, ``subprocess.STDOUT``) instead of the log file.
         ``append``: add to the log instead of truncating it. OSError when it cannot start."""
+        from castsim.log_files import open_append, open_new, write_new
+
         self._close_log()
-        if self.log_path is not None:
-            self.log = open(self.log_path, "ab" if append else "wb")
+        if self.log_path is not None:  # never through a link another user planted (UnsafeFile)
+            self.log = open_append(self.log_path) if append else open_new(self.log_path)
         sink = self.log if self.log is not None else subprocess.DEVNULL
         try:
             self.proc = spawn(self.argv, stdin=subprocess.DEVNULL,
@@ -152,7 +155,7 @@ class ChildProcess:
             self._close_log()
             raise
         if self.pid_path is not None:
-            self.pid_path.write_text(f"{self.proc.pid}\n")
+            write_new(self.pid_path, f"{self.proc.pid}\n")
         return self
 
     # -- state

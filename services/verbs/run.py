@@ -84,7 +84,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="run rod and line in this process (no Zenoh), same coupling code")
     x.add_argument("--logs", default=None, metavar="DIR",
                    help="keep the child processes' logs in DIR (default: a temporary directory, "
-                        "removed after a successful run)")
+                        "removed after a successful run); DIR must be yours (not writable by others "
+                        "unless sticky), and a symbolic link or another user's file in it is refused")
     x.add_argument("--timeout", type=_positive_float, default=None, metavar="S",
                    help="give up after S wall-clock seconds (default: no limit)")
     x.add_argument("--on-failure", choices=("abort", "restart"), default="abort",
@@ -210,8 +211,21 @@ def main(args: argparse.Namespace) -> int:
             print(f"castsim run: warning: {w}", file=sys.stderr, flush=True)
 
     keep_logs = args.logs is not None
-    log_dir = Path(args.logs) if keep_logs else Path(tempfile.mkdtemp(prefix="castsim-run-"))
-    log_dir.mkdir(parents=True, exist_ok=True)
+    from castsim import stale_dirs
+    if keep_logs:
+        log_dir = Path(args.logs)
+    else:
+        log_dir = Path(tempfile.mkdtemp(prefix="castsim-run-"))
+        stale_dirs.mark(log_dir)  # removed by the next run if this one is SIGKILLed
+    if keep_logs and not args.in_process:
+        from castsim.log_files import check_dir
+        try:  # another user's directory (or one others can write) is refused before anything starts
+            log_dir.mkdir(parents=True, exist_ok=True)
+            check_dir(log_dir)
+        except OSError as exc:
+            return emit_failure(f"--logs {log_dir}: cannot create: {exc.strerror or exc}", 2, out=str(out))
+        except CastsimError as exc:
+            return emit_failure(str(exc), exit_code(exc), out=str(out))
 
     def on_term(signum, _frame):
         raise _Terminated()
@@ -264,11 +278,17 @@ def main(args: argparse.Namespace) -> int:
         return emit_failure(f"cannot run: {type(exc).__name__}: {exc}", 1, out=str(out))
     except (KeyboardInterrupt, _Terminated):
         progress.done()
-        return emit_failure("interrupted", 130, out=str(out))
+        if args.in_process:
+            return emit_failure("interrupted", 130, out=str(out))
+        where = "" if args.json else f" (child logs kept in {log_dir})"
+        return emit_failure(f"interrupted{where}", 130, out=str(out), logs=str(log_dir))
     finally:
         signal.signal(signal.SIGTERM, old_term)
-        if ok and not keep_logs:
-            shutil.rmtree(log_dir, ignore_errors=True)
+        if not keep_logs:
+            if ok or args.in_process:  # in-process runs write no logs there
+                shutil.rmtree(log_dir, ignore_errors=True)
+            else:
+                stale_dirs.unmark(log_dir)  # kept and named: the next run leaves it alone
 
     if args.json:
         print(json.dumps(json_safe(summary)), flush=True)

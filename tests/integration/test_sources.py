@@ -102,6 +102,9 @@ def test_foreign_configure_and_finish_to_the_recorder_are_refused_and_end_the_ru
     rec = Recording.open(tmp_path / "fctl.mcap")  # the recording went on and was finalized
     assert rec.scenario_name != "forged"
     assert len(rec.tip()["window"]) == 3000
+    # the provenance says the run failed and why (it said "ending completed")
+    assert rec.ending.startswith("failed: foreign publisher on " + keys.ctl(run, "recorder")), rec.ending
+    assert rec.provenance["ending"] == rec.ending and "refused 2 message(s)" in rec.ending, rec.provenance
 
 
 def test_a_second_run_with_the_same_run_id_on_one_router_is_refused_and_the_first_goes_on(castsim, tmp_path):
