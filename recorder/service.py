@@ -378,21 +378,20 @@ class RecorderService:
             self._scenario = (toml_text, name)
 
     def _metrics(self) -> dict[str, float] | None:
-        """`castsim.services.metrics.recording_metrics` of what was written (the decoded
-        messages kept as they were written: the file's content), None if they were not
-        kept (too many) or cannot be computed; the launcher then reads the file."""
+        """`castsim.services.metrics.recording_metrics` of what was written, computed as it
+        was written (`castsim.services.metrics_stream`: no message kept), None if the stream
+        gave up or cannot be computed; the launcher then reads the file."""
         assert self.recorder is not None
-        view = self.recorder.kept()
-        if view is None:
-            return None
-        from castsim.services.metrics import recording_metrics
-
         try:
-            return recording_metrics(view)
+            metrics = self._metrics_stream.metrics()
         except Exception as exc:  # noqa: BLE001 - metrics must not end a finished recording
             log.warning("metrics of the recording not computed (%s: %s); the reader computes them",
                         type(exc).__name__, exc)
             return None
+        if metrics is None:
+            log.info("metrics of the recording not computed as a stream (%s); the reader computes them",
+                     self._metrics_stream.broken)
+        return metrics
 
     def _last_t_s(self) -> float:
         assert self.recorder is not None
@@ -415,9 +414,10 @@ class RecorderService:
 
     def run(self) -> int:
         self.recorder = McapRecorder(self.out, run=self.run_id, **self._writer_args)  # type: ignore[arg-type]
-        from castsim.services.metrics import METRIC_SOURCES
+        from castsim.services.metrics_stream import MetricsStream
 
-        self.recorder.keep_decoded(METRIC_SOURCES)  # the run's metrics at Finish, without reading the file
+        self._metrics_stream = MetricsStream(self.run_id)  # the run's metrics at Finish, no message kept
+        self.recorder.observe(self._metrics_stream.add)
         toml_text, name = self._scenario
         self._scenario = (None, "")
         if toml_text is not None:

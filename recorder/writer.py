@@ -191,9 +191,7 @@ class McapRecorder:
         self.rejected = 0
         """Payloads not recorded (a key beyond MAX_CHANNELS)."""
         self.run = run
-        self._keep: tuple[str, ...] = ()  # key suffixes whose decoded messages are kept (`keep_decoded`)
-        self._kept: dict[str, list] | None = None
-        self._kept_left = 0
+        self._observers: list = []  # fn(key, msg) for every decoded message written (`observe`)
         self._closed = False
         self.provenance: dict[str, str] | None = None
         if provenance:
@@ -269,32 +267,12 @@ class McapRecorder:
             t = getattr(msg, "t0", None)
         return msg.TYPE, _finite(t), True, msg
 
-    def keep_decoded(self, suffixes: tuple[str, ...], limit: int = 200_000) -> None:
-        """From now on keep the decoded messages written on keys ending in one of
-        ``suffixes`` (e.g. "line/diagnostics"), at most ``limit`` in all: `kept` then views
-        them as a recording (what the run's metrics are computed from, without reading
-        the file back). Past the limit nothing is kept (`kept` is None)."""
-        self._keep = tuple("/" + s.lstrip("/") for s in suffixes)
-        self._kept = {}
-        self._kept_left = int(limit)
-
-    def _keep_message(self, key: str, msg) -> None:
-        if self._kept is None or msg is None or not key.endswith(self._keep):
-            return
-        if self._kept_left <= 0:
-            self._kept = None  # too many to hold: the caller reads the file instead
-            return
-        self._kept_left -= 1
-        self._kept.setdefault(key, []).append(msg)
-
-    def kept(self):
-        """The kept messages as a `castsim.recorder.reader.Recording` view (decoded
-        messages per key, in written order), or None (not asked for, or past the limit)."""
-        if self._kept is None or not self._keep:
-            return None
-        from .reader import Recording
-
-        return Recording.of_messages(self._kept, run=self.run or None, path=self.path)
+    def observe(self, fn) -> None:
+        """From now on call ``fn(key, msg)`` with every message written whose payload decodes
+        (`write` with ``validate``) or that `write_message` wrote, in written order — e.g.
+        `castsim.services.metrics_stream.MetricsStream.add`, the run's metrics without
+        keeping the messages. ``fn`` must not raise (it runs in the writer's thread)."""
+        self._observers.append(fn)
 
     def write(
         self,
@@ -313,8 +291,9 @@ class McapRecorder:
         payload = bytes(payload)
         type_tag, t, valid, msg = self._classify(payload)
         written = self._write(key, payload, type_tag, t, valid, log_time_ns, publish_time_ns)
-        if written and msg is not None and self._keep:
-            self._keep_message(key, msg)
+        if written and msg is not None:
+            for fn in self._observers:
+                fn(key, msg)
 
     def write_message(self, key: str, msg, *, publish_time_ns: int | None = None) -> None:
         """Encode ``msg`` (a `castsim.protocol.messages` message this process made, e.g. an
@@ -325,8 +304,9 @@ class McapRecorder:
         if t is None:
             t = getattr(msg, "t0", None)
         written = self._write(key, codec.encode(msg), msg.TYPE, _finite(t), True, None, publish_time_ns)
-        if written and self._keep:
-            self._keep_message(key, msg)
+        if written:
+            for fn in self._observers:
+                fn(key, msg)
 
     def _check_open(self) -> None:
         if self._closed:

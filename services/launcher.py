@@ -148,9 +148,10 @@ def launch_in_process(scenario, *, run: str, out: Path,
     except RecorderError as exc:  # cannot create or start the file (disk full ...)
         raise LaunchFailed(str(exc), participant="recorder") from exc
     rec.update_provenance(run_provenance(scenario, command=own_command_line()))
-    from castsim.services.metrics import METRIC_SOURCES, recording_metrics
+    from castsim.services.metrics_stream import MetricsStream
 
-    rec.keep_decoded(METRIC_SOURCES)  # the metrics from what was written, not read back
+    stream = MetricsStream(run)  # the metrics from what was written, as it is written
+    rec.observe(stream.add)
     ended = "error"
     try:
         rec.add_scenario(scenario.source, scenario.name)
@@ -177,8 +178,7 @@ def launch_in_process(scenario, *, run: str, out: Path,
         except RecorderError as exc:  # e.g. disk full: one line naming the file, exit 1
             raise LaunchFailed(str(exc), participant="recorder") from exc
     out_dict = result.to_dict()
-    view = rec.kept()
-    out_dict["recorded_metrics"] = None if view is None else recording_metrics(view)
+    out_dict["recorded_metrics"] = stream.metrics()
     return out_dict
 
 

@@ -43,7 +43,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-__all__ = ["Metric", "METRICS", "metric", "line_metrics", "rod_metrics", "diagnostics_metrics",
+__all__ = ["Metric", "METRICS", "metric", "LoopTracker", "line_metrics", "rod_metrics", "rod_metrics_at_peak", "tip_speed_peak", "diagnostics_metrics",
            "recording_metrics", "shape_distance", "arc_points"]
 
 
@@ -94,58 +94,97 @@ def metric(name: str) -> Metric:
 _NAN = math.nan
 
 
-def _crossing(t: np.ndarray, g: np.ndarray) -> tuple[float, int]:
-    """First time g goes from < 0 to ≥ 0 (linear interpolation), and the index after it;
-    (NaN, -1) if never."""
-    neg = g < 0.0
-    idx = np.flatnonzero(neg[:-1] & ~neg[1:])
-    if idx.size == 0:
-        return _NAN, -1
-    i = int(idx[0])
-    w = -g[i] / (g[i + 1] - g[i])
-    return float(t[i] + w * (t[i + 1] - t[i])), i + 1
+class LoopTracker:
+    """`line_metrics` as a stream: `add` one line snapshot at a time (in time order), `result`
+    gives the same dict. Holds the last two snapshots and a float or two per snapshot of the
+    loop's travel (legs' speeds, heights), never the whole series."""
+
+    def __init__(self, behind: float = 1.0) -> None:
+        self.behind = behind
+        self.count = 0
+        self.n: int | None = None          # nodes per snapshot (the first one's)
+        self._prev: tuple | None = None    # (t, x (n,), g, in_phase, front) of snapshot i-1
+        self._prev2: tuple | None = None   # (t, x) of snapshot i-2
+        self._turnover = _NAN
+        self._after = -1                   # index of the snapshot after the turn-over
+        self._i0 = -1                      # first snapshot with an interior front
+        self._front0 = (_NAN, _NAN)        # (t, x_front) of snapshot i0
+        self._front_speed = _NAN
+        self._legs: list[float] = []
+        self._heights: list[float] = []
+
+    def add(self, t: float, positions: np.ndarray) -> None:
+        """Snapshot at ``t`` (s): positions (n, 2) m, node 0 at the rod tip, node n−1 the fly."""
+        from castsim.services.fly_line.solver.metrics import loop_height
+
+        p = np.asarray(positions, dtype=float)
+        t = float(t)
+        i, n = self.count, p.shape[0]
+        if self.n is None:
+            self.n = n
+        self.count += 1
+        if n < 3:   # no loop on fewer than 3 nodes (`result` gives NaN)
+            return
+        x = p[:, 0]
+        front = int(np.argmax(x))
+        g = x[-1] - np.max(x[:-1]) if n > 1 else _NAN
+        prev = self._prev
+        if prev is not None and self._after < 0 and prev[2] < 0.0 and not g < 0.0:   # first sign change
+            t0, x0, g0 = prev[0], prev[1], prev[2]
+            w = -g0 / (g - g0)
+            self._turnover = float(t0 + w * (t - t0))
+            self._after = i
+            if self._i0 >= 0 and i > self._i0 and math.isfinite(self._turnover):
+                x_front_to = float(np.max(x0) + (np.max(x) - np.max(x0)) * (self._turnover - t0) / (t - t0))
+                self._front_speed = (x_front_to - self._front0[1]) / (self._turnover - self._front0[0])
+        interior = 0 < front < n - 1
+        if interior and self._i0 < 0:
+            self._i0 = i
+            self._front0 = (t, float(x[front]))
+        ended = self._after >= 0 and self._after > self._i0 >= 0 and i >= self._after
+        in_phase = interior and self._i0 >= 0 and not ended
+        if prev is not None and prev[3] and self._prev2 is not None:   # snapshot i-1's leg: needs i-2 and i
+            t2, x2 = self._prev2
+            xp, fp = prev[1], prev[4]
+            leg = np.arange(fp, n)
+            leg = leg[xp[leg] <= xp[fp] - self.behind]   # the straight leg, behind the loop
+            if leg.size:
+                v = (x[leg] - x2[leg]) / (t - t2)
+                self._legs.append(float(np.mean(v)))
+        if in_phase:
+            self._heights.append(loop_height(p, self.behind))
+        self._prev2 = None if prev is None else (prev[0], prev[1])
+        self._prev = (t, x.copy(), g, in_phase, front)
+
+    def result(self) -> dict[str, float]:
+        """turnover_time, loop_front_speed, upper_leg_speed, loop_height (NaN where undefined)."""
+        out = dict(turnover_time=_NAN, loop_front_speed=_NAN, upper_leg_speed=_NAN, loop_height=_NAN)
+        if self.count < 2 or (self.n or 0) < 3:
+            return out
+        out["turnover_time"] = self._turnover
+        if self._i0 < 0:
+            return out
+        out["loop_front_speed"] = self._front_speed
+        if self._legs:
+            out["upper_leg_speed"] = float(np.mean(self._legs))
+        heights = np.array(self._heights)
+        if np.isfinite(heights).any():
+            out["loop_height"] = float(np.nanmedian(heights))
+        return out
 
 
 def line_metrics(t: np.ndarray, positions: np.ndarray, *, behind: float = 1.0) -> dict[str, float]:
     """Loop metrics from line snapshots: t (k,) s, positions (k, n, 2) m (node 0 at the rod
     tip, node n−1 the fly). Keys: turnover_time, loop_front_speed, upper_leg_speed,
-    loop_height (see the module docstring)."""
-    from castsim.services.fly_line.solver.metrics import loop_height
-
-    out = dict(turnover_time=_NAN, loop_front_speed=_NAN, upper_leg_speed=_NAN, loop_height=_NAN)
+    loop_height (see the module docstring); computed by `LoopTracker`, as a stream."""
+    tracker = LoopTracker(behind)
     t = np.asarray(t, dtype=float)
     p = np.asarray(positions, dtype=float)
     if p.ndim != 3 or len(t) < 2 or p.shape[1] < 3:
-        return out
-    x = p[:, :, 0]
-    front = np.argmax(x, axis=1)
-    g = x[:, -1] - np.max(x[:, :-1], axis=1)
-    t_to, after = _crossing(t, g)
-    out["turnover_time"] = t_to
-    interior = np.flatnonzero((front > 0) & (front < p.shape[1] - 1))
-    if interior.size == 0:
-        return out
-    i0 = int(interior[0])
-    i1 = after if after > i0 else len(t)  # snapshots of the loop's travel: [i0, i1)
-    phase = [i for i in range(i0, i1) if 0 < front[i] < p.shape[1] - 1]
-    if math.isfinite(t_to) and after > i0:
-        x_front_to = float(np.max(x[after - 1]) + (np.max(x[after]) - np.max(x[after - 1]))
-                           * (t_to - t[after - 1]) / (t[after] - t[after - 1]))
-        out["loop_front_speed"] = (x_front_to - float(x[i0, front[i0]])) / (t_to - t[i0])
-    legs = []
-    for i in phase:
-        if 0 < i < len(t) - 1:
-            leg = np.arange(front[i], p.shape[1])
-            leg = leg[x[i, leg] <= x[i, front[i]] - behind]  # the straight leg, behind the loop
-            if leg.size:
-                v = (x[i + 1, leg] - x[i - 1, leg]) / (t[i + 1] - t[i - 1])
-                legs.append(float(np.mean(v)))
-    if legs:
-        out["upper_leg_speed"] = float(np.mean(legs))
-    heights = np.array([loop_height(p[i], behind) for i in phase])
-    if np.isfinite(heights).any():
-        out["loop_height"] = float(np.nanmedian(heights))
-    return out
+        return tracker.result()
+    for ti, pi in zip(t, p):
+        tracker.add(ti, pi)
+    return tracker.result()
 
 
 def diagnostics_metrics(t: np.ndarray, fly_vel: np.ndarray, kinetic: np.ndarray, work_tip: np.ndarray,
@@ -193,7 +232,31 @@ def rod_metrics(sample_t: np.ndarray, sample_pos: np.ndarray, sample_vel: np.nda
         return out
     speed = np.linalg.norm(sv, axis=1)
     k = int(np.argmax(speed))
-    out["tip_speed_peak"] = float(speed[k])
+    return rod_metrics_at_peak(float(speed[k]), float(st[k]), sp, t, pos, butt_angle)
+
+
+def tip_speed_peak(peak: tuple[float, float] | None, sample_t: np.ndarray,
+                   sample_vel: np.ndarray) -> tuple[float, float] | None:
+    """The running (speed, t) of the tip's first fastest sample (NaN wins, as `np.argmax`):
+    ``peak`` so far (None before any) updated with the samples t (k,), vel (k, 2); the
+    same sample as `rod_metrics` picks from the whole series."""
+    st = np.asarray(sample_t, dtype=float)
+    if st.size == 0:
+        return peak
+    speed = np.linalg.norm(np.asarray(sample_vel, dtype=float).reshape(-1, 2), axis=1)
+    k = int(np.argmax(speed))
+    v = float(speed[k])
+    if peak is None or (not math.isnan(peak[0]) and (math.isnan(v) or v > peak[0])):
+        return v, float(st[k])
+    return peak
+
+
+def rod_metrics_at_peak(peak_speed: float, peak_t: float, sample_pos: np.ndarray, t: np.ndarray,
+                        pos: np.ndarray, butt_angle: np.ndarray) -> dict[str, float]:
+    """`rod_metrics` given the tip's speed peak (m/s) and its time (s): the path's dip from
+    sample_pos (m, 2) m, the counter-flex from the window ends t (w,), pos (w, 2), θ (w,)."""
+    out = dict(tip_speed_peak=peak_speed, tip_path_dip=_NAN, counter_flex=_NAN)
+    sp = np.asarray(sample_pos, dtype=float).reshape(-1, 2)
     j = int(np.argmax(sp[:, 0]))
     chord = sp[j] - sp[0]
     length = float(np.hypot(*chord))
@@ -205,7 +268,7 @@ def rod_metrics(sample_t: np.ndarray, sample_pos: np.ndarray, sample_vel: np.nda
     tw = np.asarray(t, dtype=float)
     theta = np.asarray(butt_angle, dtype=float)
     pw = np.asarray(pos, dtype=float).reshape(-1, 2)
-    after = (tw >= st[k]) & np.isfinite(theta)
+    after = (tw >= peak_t) & np.isfinite(theta)
     if after.any():
         phi = np.arctan2(pw[after, 1], -pw[after, 0])  # the chord's angle in θ's convention
         lead = np.degrees(np.angle(np.exp(1j * (phi - theta[after]))))

@@ -34,3 +34,19 @@ def test_the_in_process_metrics_are_the_files(tmp_path):
     out = tmp_path / "i.mcap"
     res = launch_in_process(sc, run="metricsi", out=out)
     _same(res["recorded_metrics"], recording_metrics(Recording.open(out)))
+
+
+def test_the_streamed_metrics_keep_the_last_iteration_of_each_window(tmp_path):
+    """Implicit coupling republishes every window once per iteration: the stream commits
+    the last message of a window when the next window starts, as the file's views do."""
+    sc = load_scenario("rigid").with_overrides({"run.duration": 0.7, "coupling.scheme": "implicit",
+                                                "coupling.shape_every": 1})
+    out = tmp_path / "impl.mcap"
+    res = launch_in_process(sc, run="metricsimpl", out=out)   # the same stream as the recorder's
+    rec = Recording.open(out)
+    tips = rec.messages(rec.key("rod/tip"))
+    assert len(tips) > len(rec.tip()["t"]), "no window was republished: the test proves nothing"
+    want = recording_metrics(rec)
+    assert res["recorded_metrics"] is not None
+    _same(res["recorded_metrics"], want)
+    assert not math.isnan(want["turnover_time"]) and not math.isnan(want["counter_flex"])

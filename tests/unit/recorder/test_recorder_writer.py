@@ -255,41 +255,34 @@ def test_write_message_records_what_write_of_the_encoded_bytes_does(tmp_path):
     assert {name for name, *_ in files["write"]} == set(MESSAGE_TYPES)
 
 
-def test_kept_messages_view_as_the_file_reads_and_the_limit_drops_them(tmp_path):
+def test_observers_see_the_written_messages_as_the_file_reads_them(tmp_path):
     msgs = one_of_each("r1")
     path = tmp_path / "k.mcap"
     rec = McapRecorder(path, run="r1")
-    rec.keep_decoded(("line/diagnostics", "rod/tip"))
+    seen: dict[str, list] = {}
+    rec.observe(lambda key, msg: seen.setdefault(key, []).append(msg))
     for i, m in enumerate(msgs):
         rec.write(key_of(m), codec.encode(m), publish_time_ns=i)
-    view = rec.kept()
+    rec.write("castsim/r1/line/diagnostics", b"not msgpack")   # undecodable: written, not observed
     rec.close()
     disk = Recording.open(path)
-    for suffix in ("line/diagnostics", "rod/tip"):
-        a, b = view.messages(view.key(suffix)), disk.messages(disk.key(suffix))
-        assert len(a) == len(b) > 0 and [codec.encode(m) for m in a] == [codec.encode(m) for m in b], suffix
-    assert not view.has("orchestrator/status") and disk.has("orchestrator/status")  # only what was asked
-    small = McapRecorder(tmp_path / "s.mcap", run="r1")
-    small.keep_decoded(("line/diagnostics", "rod/tip"), limit=1)
-    for m in msgs:
-        small.write(key_of(m), codec.encode(m))
-    assert small.kept() is None  # past the limit: the caller reads the file
-    small.close()
-    assert McapRecorder(tmp_path / "n.mcap", run="r1").kept() is None  # not asked for
+    assert sorted(seen) == sorted(disk.keys())
+    for key, got in seen.items():
+        assert [codec.encode(m) for m in got] == [codec.encode(m) for m in disk.messages(key)], key
 
 
-def test_a_message_on_a_key_not_recorded_is_not_kept(tmp_path, monkeypatch):
-    """Past MAX_CHANNELS a key is not written, so the kept view must not have it either."""
+def test_a_message_on_a_key_not_recorded_is_not_observed(tmp_path, monkeypatch):
+    """Past MAX_CHANNELS a key is not written, so its observers must not see it either."""
     import castsim.recorder.writer as writer
 
     monkeypatch.setattr(writer, "MAX_CHANNELS", 1)
     msgs = [m for m in one_of_each("r1") if m.TYPE in ("tip_kinematics", "line_diagnostics")]
     rec = McapRecorder(tmp_path / "c.mcap", run="r1")
-    rec.keep_decoded(("line/diagnostics", "rod/tip"))
+    seen: set[str] = set()
+    rec.observe(lambda key, msg: seen.add(key))
     for m in msgs:
         rec.write(key_of(m), codec.encode(m))
-    view = rec.kept()
     rec.close()
     disk = Recording.open(tmp_path / "c.mcap")
     assert rec.rejected == 1
-    assert sorted(view._decoded) == sorted(disk.keys()) and len(disk.keys()) == 1
+    assert sorted(seen) == sorted(disk.keys()) and len(disk.keys()) == 1
