@@ -65,8 +65,10 @@ DRAIN_EXPECTED_MAX = 10.0  # s: the longest wait for the counts a Finish names
 
 def scenario_name(toml_text: str, fallback: str = "") -> str:
     """The scenario's name: top-level ``name`` (or ``[scenario] name``), else ``fallback``."""
+    from castsim.services.toml_depth import loads  # nesting-bounded: no RecursionError
+
     try:
-        doc = tomllib.loads(toml_text)
+        doc = loads(toml_text)
     except tomllib.TOMLDecodeError:
         return fallback
     name = doc.get("name")

@@ -67,6 +67,7 @@ class MetricsStream:
         self._peak: tuple[float, float] | None = None      # the tip's (speed, t) peak so far
         self._loop = LoopTracker()
         self._loop_n: int | None = None
+        self._bytes = 0                          # of the float columns
 
     # ---------------------------------------------------------------- input
     def add(self, key: str, msg: Any) -> None:
@@ -97,9 +98,6 @@ class MetricsStream:
         self._diag = self._tip = self._samples = []
         self._loop = LoopTracker()
 
-    def _size(self) -> int:
-        return sum(len(c) for c in (*self._diag, *self._tip, *self._samples)) * 8
-
     def _commit(self, suffix: str, m: Any) -> None:
         if suffix == "line/diagnostics":
             vals = (m.t, m.kinetic, m.work_tip, m.fly_speed_max)
@@ -107,6 +105,7 @@ class MetricsStream:
                 return self._give_up("line/diagnostics: a field of an unexpected type or shape")
             for col, v in zip(self._diag, (m.t, m.fly_vel[0], m.fly_vel[1], m.kinetic, m.work_tip, m.fly_speed_max)):
                 col.append(float(v))
+            self._bytes += 48
         elif suffix == "rod/tip":
             st, sp, sv = m.sample_t, m.sample_pos, m.sample_vel
             if not (_num(m.t) and _num(m.butt_angle) and _vec2(m.pos) and isinstance(st, np.ndarray)
@@ -120,6 +119,7 @@ class MetricsStream:
             self._peak = tip_speed_peak(self._peak, st[keep], sv[keep])
             for col, v in zip(self._samples, (sp[keep, 0], sp[keep, 1])):
                 col.extend(np.asarray(v, dtype=float).tolist())
+            self._bytes += 32 + 16 * int(np.count_nonzero(keep))
         else:
             if getattr(m, "body", "line") != "line":
                 return self._give_up("line/shape: a shape of another body")
@@ -130,7 +130,7 @@ class MetricsStream:
                 return self._give_up("line/shape: shapes of differing sizes")
             self._loop_n = p.shape[0]
             self._loop.add(m.t, p)
-        if self._size() > self.max_bytes:
+        if self._bytes > self.max_bytes:
             self._give_up(f"more than {self.max_bytes} bytes of series")
 
     # --------------------------------------------------------------- result

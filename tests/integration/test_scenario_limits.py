@@ -74,3 +74,12 @@ def test_a_100_character_run_name_runs(tmp_path):
                  "--logs", str(tmp_path / "logs"), "--quiet", timeout=300)
     assert p.returncode == 0, p.stderr[-3000:]
     assert (tmp_path / "logs" / f"{name}.toml").is_file()
+
+
+def test_the_recorder_reads_a_deep_scenario_text_as_no_name():
+    """The recorder takes the scenario's name from the TOML a Configure (or --scenario)
+    hands it: a deep one is no name, not a RecursionError that would end the recording."""
+    from castsim.recorder.service import scenario_name
+
+    assert scenario_name("name = 'x'\nv = " + "[" * DEEP + "]" * DEEP, "fallback") == "fallback"
+    assert scenario_name("name = 'x'\n", "fallback") == "x"
