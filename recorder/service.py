@@ -65,8 +65,10 @@ DRAIN_EXPECTED_MAX = 10.0  # s: the longest wait for the counts a Finish names
 
 def scenario_name(toml_text: str, fallback: str = "") -> str:
     """The scenario's name: top-level ``name`` (or ``[scenario] name``), else ``fallback``."""
+    from castsim.services.toml_depth import loads  # nesting-bounded: no RecursionError
+
     try:
-        doc = tomllib.loads(toml_text)
+        doc = loads(toml_text)
     except tomllib.TOMLDecodeError:
         return fallback
     name = doc.get("name")
@@ -266,7 +268,7 @@ class RecorderService:
                 self._drain_until(expected)
             else:
                 self._drain()
-            info = self._close(f"finish: {msg.reason}")
+            info = self._close(f"finish: {self._finish_reason(msg.reason)}")
             info.update(self._delivery_info())
             metrics = self._metrics()
             if metrics is not None:
@@ -358,6 +360,17 @@ class RecorderService:
             foreign = dict(self._foreign)
         return {"written": self.recorder.counts, "foreign": foreign}
 
+    def _finish_reason(self, reason: str) -> str:
+        """The ending a Finish gives the file: ``reason``, or "failed: ..." when the recorder
+        refused a foreign message (that ends the run, exit 1: the file must not say completed)."""
+        with self._foreign_lock:
+            foreign = dict(self._foreign)
+        if not foreign:
+            return reason
+        key, count = max(foreign.items(), key=lambda kv: kv[1])
+        return (f"failed: foreign publisher on {key}: the recorder refused {count} message(s) from a "
+                f"session that is not the run's ({sum(foreign.values())} on {len(foreign)} key(s))")
+
     def _add_scenario(self, toml_text: str, name: str) -> None:
         # --scenario and the orchestrator's Configure usually carry the same scenario:
         # store it once (a different one is stored again; readers take the latest).
@@ -367,21 +380,20 @@ class RecorderService:
             self._scenario = (toml_text, name)
 
     def _metrics(self) -> dict[str, float] | None:
-        """`castsim.services.metrics.recording_metrics` of what was written (the decoded
-        messages kept as they were written: the file's content), None if they were not
-        kept (too many) or cannot be computed; the launcher then reads the file."""
+        """`castsim.services.metrics.recording_metrics` of what was written, computed as it
+        was written (`castsim.services.metrics_stream`: no message kept), None if the stream
+        gave up or cannot be computed; the launcher then reads the file."""
         assert self.recorder is not None
-        view = self.recorder.kept()
-        if view is None:
-            return None
-        from castsim.services.metrics import recording_metrics
-
         try:
-            return recording_metrics(view)
+            metrics = self._metrics_stream.metrics()
         except Exception as exc:  # noqa: BLE001 - metrics must not end a finished recording
             log.warning("metrics of the recording not computed (%s: %s); the reader computes them",
                         type(exc).__name__, exc)
             return None
+        if metrics is None:
+            log.info("metrics of the recording not computed as a stream (%s); the reader computes them",
+                     self._metrics_stream.broken)
+        return metrics
 
     def _last_t_s(self) -> float:
         assert self.recorder is not None
@@ -404,9 +416,10 @@ class RecorderService:
 
     def run(self) -> int:
         self.recorder = McapRecorder(self.out, run=self.run_id, **self._writer_args)  # type: ignore[arg-type]
-        from castsim.services.metrics import METRIC_SOURCES
+        from castsim.services.metrics_stream import MetricsStream
 
-        self.recorder.keep_decoded(METRIC_SOURCES)  # the run's metrics at Finish, without reading the file
+        self._metrics_stream = MetricsStream(self.run_id)  # the run's metrics at Finish, no message kept
+        self.recorder.observe(self._metrics_stream.add)
         toml_text, name = self._scenario
         self._scenario = (None, "")
         if toml_text is not None:

@@ -148,9 +148,10 @@ def launch_in_process(scenario, *, run: str, out: Path,
     except RecorderError as exc:  # cannot create or start the file (disk full ...)
         raise LaunchFailed(str(exc), participant="recorder") from exc
     rec.update_provenance(run_provenance(scenario, command=own_command_line()))
-    from castsim.services.metrics import METRIC_SOURCES, recording_metrics
+    from castsim.services.metrics_stream import MetricsStream
 
-    rec.keep_decoded(METRIC_SOURCES)  # the metrics from what was written, not read back
+    stream = MetricsStream(run)  # the metrics from what was written, as it is written
+    rec.observe(stream.add)
     ended = "error"
     try:
         rec.add_scenario(scenario.source, scenario.name)
@@ -177,8 +178,7 @@ def launch_in_process(scenario, *, run: str, out: Path,
         except RecorderError as exc:  # e.g. disk full: one line naming the file, exit 1
             raise LaunchFailed(str(exc), participant="recorder") from exc
     out_dict = result.to_dict()
-    view = rec.kept()
-    out_dict["recorded_metrics"] = None if view is None else recording_metrics(view)
+    out_dict["recorded_metrics"] = stream.metrics()
     return out_dict
 
 
@@ -240,15 +240,26 @@ def launch(scenario, *, run: str, out: Path, log_dir: Path,
     restart_args = ["--on-failure", "restart", "--max-restarts", str(int(max_restarts))] if restart else []
     # named after the scenario: the recorder takes the file's stem as the name until
     # the orchestrator's Configure supplies it
-    scen_file = log_dir / (re.sub(r"[^A-Za-z0-9_.-]", "_", scenario.name) or "scenario")
+    scen_file = log_dir / (re.sub(r"[^A-Za-z0-9_.-]", "_", scenario.name)[:100] or "scenario")  # a file name <= 255 bytes
     scen_file = scen_file.with_name(scen_file.name + ".toml")
-    scen_file.write_text(scenario.source, encoding="utf-8")
+    from castsim import log_files
+    log_files.check_dir(log_dir)  # refused (UnsafeFile, exit 2) before anything is written
+    for name in ("recorder", "rod", "line", "orchestrator"):  # a planted link: refused before anything starts
+        for suffix in (".log", ".pid"):
+            log_files.check_new(log_dir / f"{name}{suffix}")
+    log_files.write_new(scen_file, scenario.source)
     secret = None
+    from castsim import stale_dirs
+    stale_dirs.remove_stale()  # what a SIGKILLed launcher left (castsim-secret-*, castsim-run-*)
     if network is None:
         from castsim.protocol.auth import embedded_secret
         try:  # the per-run secret that closes the embedded network
             secret = embedded_secret()
-        except ValueError as exc:
+            if secret.private_dir is not None:
+                stale_dirs.mark(secret.private_dir)
+        except (ValueError, OSError) as exc:
+            if secret is not None:
+                secret.cleanup()
             raise LaunchFailed(str(exc)) from None
         try:
             hub, endpoint = _open_hub(listen, secret=secret)
