@@ -15,7 +15,6 @@ SIGKILL leaves them running.
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import os
 import queue
 import signal
@@ -51,7 +50,8 @@ def _libc_prctl() -> Callable[..., int] | None:
     if not PDEATHSIG:
         return None
     try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        # the process's own symbols (libc is loaded): find_library would run ldconfig
+        libc = ctypes.CDLL(None, use_errno=True)
         return libc.prctl
     except (OSError, AttributeError):
         return None

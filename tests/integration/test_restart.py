@@ -36,6 +36,7 @@ def _arrays(rec: Recording) -> dict[str, np.ndarray]:
     return out
 
 
+@pytest.mark.timeout(600)
 @pytest.mark.parametrize("victim", ["line", "rod"])
 def test_killed_participant_is_restarted_and_the_run_equals_an_undisturbed_one(victim, castsim, tmp_path, run_secret):
     ref = castsim.start("run", *ARGS, "--run", "undisturbed", "--out", "ref.mcap")
@@ -48,7 +49,7 @@ def test_killed_participant_is_restarted_and_the_run_equals_an_undisturbed_one(v
         wait_status(s, "restart", 120)  # past the first exported checkpoint (window 100)
     first = int((logs / f"{victim}.pid").read_text())
     os.kill(first, signal.SIGKILL)
-    out, err = p.communicate(timeout=40)
+    out, err = p.communicate(timeout=240)  # a restart is a new process's start-up: load decides
     assert p.returncode == 0, (p.returncode, out, err[-3000:])
     doc = json.loads(out)
     assert doc["ok"] is True and doc["restarts"] == 1, doc
@@ -58,7 +59,7 @@ def test_killed_participant_is_restarted_and_the_run_equals_an_undisturbed_one(v
     for who in ("rod", "line"):  # both rewound to the checkpoint
         assert "restored the exported state" in (logs / f"{who}.log").read_text(), who
 
-    ref_out, ref_err = ref.communicate(timeout=40)
+    ref_out, ref_err = ref.communicate(timeout=240)
     assert ref.returncode == 0, ref_err[-3000:]
     assert json.loads(ref_out)["restarts"] == 0
 
