@@ -12,18 +12,55 @@ checked before any work. A finalized recording of a failed run is used and marke
 from __future__ import annotations
 
 import argparse
+import builtins
 import json
 import logging
 import math
 import sys
+import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from castsim.outputs import OutputRefused, check_output
 from castsim.services.argtypes import positive_int as _positive_int
 
+from .bounds import printable
 from .errors import RecorderError
 from .reader import Recording
+
+
+def say(*args: Any, file: Any = None, **kw: Any) -> None:
+    """`print` with control characters escaped (`bounds.printable`): names, metadata and
+    messages come from a file, whose ANSI escapes must not reach the terminal."""
+    builtins.print(*(printable(str(a)) for a in args), file=file, **kw)
+
+
+def guarded(command: str, handler: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
+    """``handler`` answering any failure on a file's content with one line, exit 1.
+
+    A recording is data from anywhere: what the views did not foresee in it (a
+    RecursionError, an overflow, an array of an odd shape) names the file and the
+    problem instead of ending in a traceback. Numeric warnings on such data are
+    silenced: the figures show what there is."""
+    def run(args: argparse.Namespace) -> int:
+        files = getattr(args, "files", None) or [getattr(args, "file", "?")]
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                warnings.simplefilter("ignore", UserWarning)
+                return handler(args)
+        except RecorderError as exc:
+            say(f"castsim {command}: error: {exc}", file=sys.stderr)
+        except (KeyboardInterrupt, SystemExit, BrokenPipeError):
+            raise
+        except Exception as exc:  # noqa: BLE001 - see the docstring
+            why = f"{type(exc).__name__}: {exc}"[:300]
+            say(f"castsim {command}: error: {', '.join(map(str, files))}: cannot be used ({why})",
+                file=sys.stderr)
+        return 1
+
+    run.__doc__ = handler.__doc__
+    return run
 
 
 def _fmt_time(s: float) -> str:
@@ -35,10 +72,16 @@ PROVENANCE_ORDER = ("command", "start_utc", "end_utc", "ending", "host", "scenar
                     "numpy", "zenoh", "platform")
 
 
+def _one(text: str) -> str:
+    """A name from the file on one line: control characters and newlines escaped."""
+    return printable(text, newlines=False)
+
+
 def format_provenance(prov: dict[str, str]) -> list[str]:
     """The provenance block of `format_inspect` (known keys first, JSON ones last)."""
     if not prov:
         return ["provenance: (none recorded: a recording from before castsim recorded its provenance)"]
+    prov = {_one(k): printable(v) for k, v in prov.items()}
     keys = [k for k in PROVENANCE_ORDER if k in prov] + sorted(k for k in prov if k not in PROVENANCE_ORDER)
     w = max(len(k) for k in keys)
     pad = "\n" + " " * (w + 4)  # a multi-line value (a failure with a log tail) stays in its column
@@ -60,34 +103,34 @@ def format_inspect(rec: Recording, scenario: bool = False) -> str:
                      "it was made from)")
     if rec.failure:
         lines.append(f"run:       did not complete ({rec.failure})")
-    lines.append(f"library:   {rec.header_library}")
-    lines.append(f"runs:      {', '.join(rec.runs) or '-'}")
+    lines.append(f"library:   {_one(rec.header_library)}")
+    lines.append(f"runs:      {_one(', '.join(rec.runs)) or '-'}")
     span = rec.time_span
     if span:
         lines.append(f"time span: {_fmt_time(span[0])} .. {_fmt_time(span[1])} s (sim time)")
     else:
         lines.append("time span: - (no messages)")
     lines.append(f"messages:  {rec.message_count}")
-    topics = rec.topics
+    topics = {_one(k): (k, _one(t)) for k, t in rec.topics.items()}
     w = max([len(k) for k in topics] + [3])
-    tw = max([len(t) for t in topics.values()] + [4])
+    tw = max([len(t) for _, t in topics.values()] + [4])
     lines.append("channels:")
     lines.append(f"  {'key':<{w}}  {'type':<{tw}}  {'count':>7}  undecodable")
-    for key, tag in topics.items():
+    for shown, (key, tag) in topics.items():
         bad = rec.undecodable(key) if rec.channel_encoding(key) == "msgpack" else 0
-        lines.append(f"  {key:<{w}}  {tag:<{tw}}  {rec.count(key):>7}  {bad if bad else ''}")
+        lines.append(f"  {shown:<{w}}  {tag:<{tw}}  {rec.count(key):>7}  {bad if bad else ''}")
     lines.append("metadata:")
     for name, data in rec.metadata.items():
         if name in ("scenario", "provenance"):
             continue
-        lines.append(f"  {name}: " + ", ".join(f"{k}={v}" for k, v in data.items()))
+        lines.append(f"  {_one(name)}: " + ", ".join(f"{_one(k)}={_one(v)}" for k, v in data.items()))
     toml_text = rec.scenario_toml
     if toml_text is None:
         lines.append("scenario:  (none recorded)")
     elif not scenario:
-        lines.append(f"scenario:  {rec.scenario_name or '(unnamed)'} (its TOML: castsim inspect --scenario)")
+        lines.append(f"scenario:  {_one(rec.scenario_name or '(unnamed)')} (its TOML: castsim inspect --scenario)")
     else:
-        lines.append(f"scenario:  {rec.scenario_name or '(unnamed)'}")
+        lines.append(f"scenario:  {_one(rec.scenario_name or '(unnamed)')}")
         lines.extend("  | " + ln for ln in toml_text.rstrip("\n").splitlines())
     return "\n".join(lines)
 
@@ -142,7 +185,7 @@ def check_image(out: str, force: bool, flag: str = "--out") -> None:
 
 def _failure_note(command: str, rec: Recording) -> None:
     if rec.failure:
-        print(f"castsim {command}: note: {rec.path} records a run that did not complete ({rec.failure}); "
+        say(f"castsim {command}: note: {rec.path} records a run that did not complete ({rec.failure}); "
               f"its figures are marked as such", file=sys.stderr)
 
 
@@ -150,7 +193,7 @@ def inspect_handler(args: argparse.Namespace) -> int:
     try:
         rec = _open(args.file)
     except RecorderError as exc:
-        print(f"castsim inspect: {exc}", file=sys.stderr)
+        say(f"castsim inspect: {exc}", file=sys.stderr)
         return 1
     why = problem(rec, "inspect")
     if args.json:
@@ -159,12 +202,12 @@ def inspect_handler(args: argparse.Namespace) -> int:
             ch["undecodable"] = rec.undecodable(ch["key"]) if ch["encoding"] == "msgpack" else None
         doc["scenario"] = {"name": rec.scenario_name, "toml": rec.scenario_toml}
         doc["problem"] = why if rec.kind != "foxglove" else None
-        print(json.dumps(doc, indent=2))
+        say(json.dumps(doc, indent=2))
     else:
-        print(format_inspect(rec, scenario=args.scenario))
+        say(format_inspect(rec, scenario=args.scenario))
     # A Foxglove export is a sound file to list; what cannot be trusted complete is an error.
     if why is not None and rec.kind != "foxglove":
-        print(f"castsim inspect: error: {why}", file=sys.stderr)
+        say(f"castsim inspect: error: {why}", file=sys.stderr)
         return 1
     return 0
 
@@ -178,10 +221,10 @@ def plot_handler(args: argparse.Namespace) -> int:
             parse_times(args.times)
         check_image(out, args.force)
     except OutputRefused as exc:
-        print(f"castsim plot: error: {exc}", file=sys.stderr)
+        say(f"castsim plot: error: {exc}", file=sys.stderr)
         return 2
     except ValueError as exc:
-        print(f"castsim plot: error: {exc}", file=sys.stderr)
+        say(f"castsim plot: error: {exc}", file=sys.stderr)
         return 1
     try:
         times = parse_times(args.times) if args.times else None
@@ -192,9 +235,9 @@ def plot_handler(args: argparse.Namespace) -> int:
         _failure_note("plot", rec)
         path = plot_cast(rec, out, times)
     except (RecorderError, ValueError) as exc:
-        print(f"castsim plot: error: {exc}", file=sys.stderr)
+        say(f"castsim plot: error: {exc}", file=sys.stderr)
         return 1
-    print(f"wrote {path}")
+    say(f"wrote {path}")
     return 0
 
 
@@ -220,7 +263,7 @@ def _compare_values(rec: Recording) -> dict[str, float]:
     figs = cast_figures(rec).as_dict()
     try:
         values = recording_metrics(rec)
-    except (RecorderError, ValueError, IndexError) as exc:  # a failed run's fragment: no metric
+    except (RecorderError, ValueError, IndexError, ArithmeticError) as exc:  # a failed run's fragment, odd times
         logging.getLogger(__name__).debug("%s: metrics: %s", rec.path, exc)
         values = {}
     return {**{k: math.nan for k, _, _ in _compare_rows()}, **values,
@@ -292,12 +335,12 @@ def compare_handler(args: argparse.Namespace) -> int:
         try:
             check_image(args.out, args.force)
         except OutputRefused as exc:
-            print(f"castsim compare: error: {exc}", file=sys.stderr)
+            say(f"castsim compare: error: {exc}", file=sys.stderr)
             return 2
     try:
         given = _split_labels(args.labels, len(files)) if args.labels is not None else None
     except ValueError as exc:
-        print(f"castsim compare: error: {exc}", file=sys.stderr)
+        say(f"castsim compare: error: {exc}", file=sys.stderr)
         return 2
     try:
         recs = [_open(f) for f in files]
@@ -306,7 +349,7 @@ def compare_handler(args: argparse.Namespace) -> int:
             if why is not None:
                 raise RecorderError(why)
     except RecorderError as exc:
-        print(f"castsim compare: error: {exc}", file=sys.stderr)
+        say(f"castsim compare: error: {exc}", file=sys.stderr)
         return 1
     names = [r.path.stem for r in recs]
     if len(set(names)) != len(names):
@@ -326,22 +369,22 @@ def compare_handler(args: argparse.Namespace) -> int:
                          "metrics": {k: (v if math.isfinite(v) else None) for k, v in f.items()}}
                         for lab, r, bad, f in zip(labels, recs, failed, figs)],
                "scenario_diff": {k: [format_value(v) for v in vals] for k, vals in diff.items()}}
-        print(json.dumps(doc, indent=2))
+        say(json.dumps(doc, indent=2))
     else:
         missing = [lab for lab, r in zip(labels, recs) if r.scenario_toml is None]
         for line in format_diff(diff, labels):
-            print(line)
+            say(line)
         if missing:
-            print(f"  (no scenario recorded in: {', '.join(missing)})")
-        print()
-        print(format_compare(labels, figs, failed=failed))
+            say(f"  (no scenario recorded in: {', '.join(missing)})")
+        say()
+        say(format_compare(labels, figs, failed=failed))
         for lab, r in zip(marked, recs):
             if r.failure:
-                print(f"{lab}: the run did not complete ({r.failure}); its figures cover what was recorded")
+                say(f"{lab}: the run did not complete ({r.failure}); its figures cover what was recorded")
     if args.out != "":
         path = plot_compare(recs, marked, args.out)
         if not args.json:
-            print(f"wrote {path}")
+            say(f"wrote {path}")
     return 0
 
 
@@ -350,12 +393,12 @@ def _refuse_copy_out(command: str, args: argparse.Namespace) -> int:
     `check_output` — else 0."""
     src, out = Path(args.file), Path(args.out)
     if src.exists() and out.exists() and src.samefile(out):
-        print(f"castsim {command}: error: OUT.mcap must differ from IN.mcap ({out})", file=sys.stderr)
+        say(f"castsim {command}: error: OUT.mcap must differ from IN.mcap ({out})", file=sys.stderr)
         return 2
     try:
         check_output(args.out, force=args.force, flag="OUT.mcap")
     except OutputRefused as exc:
-        print(f"castsim {command}: error: {exc}", file=sys.stderr)
+        say(f"castsim {command}: error: {exc}", file=sys.stderr)
         return 2
     return 0
 
@@ -373,7 +416,7 @@ def export_foxglove_handler(args: argparse.Namespace) -> int:
         try:
             check_output(layout, force=args.force, flag="--layout")
         except OutputRefused as exc:
-            print(f"castsim export-foxglove: error: {exc}", file=sys.stderr)
+            say(f"castsim export-foxglove: error: {exc}", file=sys.stderr)
             return 2
     try:
         rec = _open(args.file, run=args.run)
@@ -384,14 +427,14 @@ def export_foxglove_handler(args: argparse.Namespace) -> int:
         result = export_foxglove(rec, args.out, every=args.every, run=args.run)
         written = write_layout(layout) if layout is not None else None
     except RecorderError as exc:
-        print(f"castsim export-foxglove: error: {exc}", file=sys.stderr)
+        say(f"castsim export-foxglove: error: {exc}", file=sys.stderr)
         return 1
     except OSError as exc:
-        print(f"castsim export-foxglove: error: --layout: cannot write {layout}: {exc}", file=sys.stderr)
+        say(f"castsim export-foxglove: error: --layout: cannot write {layout}: {exc}", file=sys.stderr)
         return 1
-    print(result.describe())
+    say(result.describe())
     if written is not None:
-        print(f"wrote {written}: a Foxglove layout (3D scene, line speeds, tip force); "
+        say(f"wrote {written}: a Foxglove layout (3D scene, line speeds, tip force); "
               f"import it in Foxglove: Layouts -> Import from file")
     return 0
 
@@ -408,7 +451,7 @@ def animate_handler(args: argparse.Namespace) -> int:
         if suffix == ".mp4" and not ffmpeg_available():
             raise OutputRefused(out, "--out", "MP4 needs ffmpeg on PATH (not found); write a .gif instead")
     except OutputRefused as exc:
-        print(f"castsim animate: error: {exc}", file=sys.stderr)
+        say(f"castsim animate: error: {exc}", file=sys.stderr)
         return 2
     try:
         rec = _open(args.file)
@@ -420,16 +463,16 @@ def animate_handler(args: argparse.Namespace) -> int:
 
         def progress(i: int, n: int) -> None:
             if tty and (i == n or i % 10 == 0):
-                print(f"\rcastsim animate: frame {i}/{n}", end="\n" if i == n else "", file=sys.stderr, flush=True)
+                builtins.print(f"\rcastsim animate: frame {i}/{n}", end="\n" if i == n else "", file=sys.stderr, flush=True)
 
         from .plots import run_title
 
         path, n = animate(rec, out, fps=args.fps, every=args.every, dpi=args.dpi, title=run_title(rec),
                           progress=progress)
     except (RecorderError, AnimateError) as exc:
-        print(f"castsim animate: error: {exc}", file=sys.stderr)
+        say(f"castsim animate: error: {exc}", file=sys.stderr)
         return 1
-    print(f"wrote {path}: {n} frames at {args.fps:g} fps")
+    say(f"wrote {path}: {n} frames at {args.fps:g} fps")
     return 0
 
 
@@ -442,20 +485,20 @@ def export_csv_handler(args: argparse.Namespace) -> int:
         if why is not None:
             raise RecorderError(why)
     except RecorderError as exc:
-        print(f"castsim export-csv: error: {exc}", file=sys.stderr)
+        say(f"castsim export-csv: error: {exc}", file=sys.stderr)
         return 1
     try:
         check_targets(rec, args.dir, args.force)
     except OutputRefused as exc:
-        print(f"castsim export-csv: error: {exc}", file=sys.stderr)
+        say(f"castsim export-csv: error: {exc}", file=sys.stderr)
         return 2
     _failure_note("export-csv", rec)
     try:
         result = export_csv(rec, args.dir, force=args.force)
     except RecorderError as exc:
-        print(f"castsim export-csv: error: {exc}", file=sys.stderr)
+        say(f"castsim export-csv: error: {exc}", file=sys.stderr)
         return 1
-    print(result.describe())
+    say(result.describe())
     return 0
 
 
@@ -468,9 +511,9 @@ def recover_handler(args: argparse.Namespace) -> int:
     try:
         result = recover(args.file, args.out, compression=args.compression)
     except RecorderError as exc:  # NothingRecoveredError included
-        print(f"castsim recover: {exc}", file=sys.stderr)
+        say(f"castsim recover: {exc}", file=sys.stderr)
         return 1
-    print(result.describe())
+    say(result.describe())
     return 0
 
 
@@ -494,7 +537,7 @@ def _add_inspect(subparsers: Any) -> None:
     p.add_argument("file", metavar="FILE.mcap")
     p.add_argument("--json", action="store_true", help="one JSON object instead of text")
     p.add_argument("--scenario", action="store_true", help="also print the recorded scenario TOML")
-    p.set_defaults(func=inspect_handler)
+    p.set_defaults(func=guarded("inspect", inspect_handler))
 
 
 def _add_plot(subparsers: Any) -> None:
@@ -504,7 +547,7 @@ def _add_plot(subparsers: Any) -> None:
     p.add_argument("--times", default=None, metavar="T1,T2,...",
                    help="snapshot sim times in s (default: six spread over the recorded shapes)")
     _add_force(p)
-    p.set_defaults(func=plot_handler)
+    p.set_defaults(func=guarded("plot", plot_handler))
 
 
 class _AtLeastTwo(argparse.Action):
@@ -533,7 +576,7 @@ def _add_compare(subparsers: Any) -> None:
     p.add_argument("--json", action="store_true",
                    help="print the runs (label, file, ending, metrics) and the scenario diff as JSON")
     _add_force(p)
-    p.set_defaults(func=compare_handler)
+    p.set_defaults(func=guarded("compare", compare_handler))
 
 
 def _add_force(p: argparse.ArgumentParser) -> None:
@@ -558,7 +601,7 @@ def _add_export_foxglove(subparsers: Any) -> None:
                         "default: OUT.layout.json next to OUT.mcap)")
     p.add_argument("--no-layout", action="store_true", help="write no layout file")
     _add_force(p)
-    p.set_defaults(func=export_foxglove_handler)
+    p.set_defaults(func=guarded("export-foxglove", export_foxglove_handler))
 
 
 def _fps(text: str) -> float:
@@ -595,7 +638,7 @@ def _add_animate(subparsers: Any) -> None:
                                                         "(default 80: 800 px wide)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress line")
     _add_force(p)
-    p.set_defaults(func=animate_handler)
+    p.set_defaults(func=guarded("animate", animate_handler))
 
 
 def _add_export_csv(subparsers: Any) -> None:
@@ -609,7 +652,7 @@ def _add_export_csv(subparsers: Any) -> None:
     p.add_argument("dir", metavar="DIR")
     p.add_argument("--run", default=None, help="run id of a multi-run recording")
     _add_force(p)
-    p.set_defaults(func=export_csv_handler)
+    p.set_defaults(func=guarded("export-csv", export_csv_handler))
 
 
 def _add_recover(subparsers: Any) -> None:
@@ -623,7 +666,7 @@ def _add_recover(subparsers: Any) -> None:
     p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
                    help="chunk compression of the copy (default zstd)")
     _add_force(p)
-    p.set_defaults(func=recover_handler)
+    p.set_defaults(func=guarded("recover", recover_handler))
 
 
 def main(argv: list[str] | None = None) -> int:

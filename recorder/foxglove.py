@@ -42,13 +42,20 @@ from castsim.protocol.messages import LineDiagnostics, Message, Shape, Status, T
 
 from .errors import RecorderError
 from .reader import Recording
-from .writer import sim_time_ns, software_version
+from .writer import MAX_LOG_TIME_NS, sim_time_ns, software_version
 
 __all__ = [
     "ExportError", "ExportResult", "export_foxglove", "scene_update_schema", "series_schemas",
     "scene_update", "to_foxglove_points", "SCENE_TOPIC", "SCENE_SCHEMA_NAME", "FRAME_ID",
     "MESSAGE_ENCODING", "SCHEMA_ENCODING", "BODY_STYLE",
 ]
+
+
+def _log_ns(t: float) -> int:
+    """Sim time (s) as a log time (ns) an MCAP record can hold: a recorded 1e300 s (data,
+    not a crash) is written at the largest one."""
+    return min(sim_time_ns(t), MAX_LOG_TIME_NS)
+
 
 SCENE_TOPIC = "/castsim/scene"
 SCENE_SCHEMA_NAME = "foxglove.SceneUpdate"
@@ -346,7 +353,7 @@ def _stamp(t_ns: int) -> dict[str, int]:
 
 
 def _head(m: Any) -> dict[str, Any]:
-    return {"timestamp": _stamp(sim_time_ns(m.t)), "t": _f(m.t), "window": int(m.window)}
+    return {"timestamp": _stamp(_log_ns(m.t)), "t": _f(m.t), "window": int(m.window)}
 
 
 def _tip_json(m: TipKinematics) -> dict:
@@ -514,16 +521,16 @@ def export_foxglove(
         topic_type[topic] = tag
         conv = _CONVERT[tag]
         for m in kept:
-            pending.append((sim_time_ns(m.t), len(pending), topic, _dumps(conv(m))))
+            pending.append((_log_ns(m.t), len(pending), topic, _dumps(conv(m))))
     # one scene per window with shapes (rod and line of a window share its end time; the
     # window, not a float time, groups them), at the earliest of their times
     shape_times = sorted(shapes)
     for i, window in enumerate(shape_times):
         if i % every == 0:
             group = sorted(shapes[window].values(), key=lambda m: (m.body != "rod", m.body))
-            t_ns = min(sim_time_ns(m.t) for m in group)
+            t_ns = min(_log_ns(m.t) for m in group)
             update = scene_update(t_ns, {m.body: m.positions for m in group},
-                                  stamps={m.body: sim_time_ns(m.t) for m in group})
+                                  stamps={m.body: _log_ns(m.t) for m in group})
             pending.append((t_ns, len(pending), SCENE_TOPIC, _dumps(update)))
     pending.sort()
 

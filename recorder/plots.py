@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 from pathlib import Path
 from typing import Sequence
 
@@ -30,6 +29,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from .analysis import cast_figures
+from .bounds import load_toml
 from .reader import Recording
 
 
@@ -68,8 +68,8 @@ def run_title(rec: Recording) -> str:
         return f"{name}  (run {rec.run})"
     parts = [name]
     try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError:
+        data = load_toml(text)
+    except ValueError:  # TOMLDecodeError included
         data = {}
     scheme = (data.get("coupling") or {}).get("scheme")
     if scheme:

@@ -30,11 +30,15 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message as McapMessage, Metadata, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.stream_reader import StreamReader
 
 from castsim.protocol import codec
 from castsim.protocol.messages import MESSAGE_TYPES, Message
 
+from .bounds import (
+    MAX_CHANNELS, MAX_CHUNK_BYTES, MAX_DATA_BYTES, MAX_FILE_BYTES, MAX_PAYLOAD_BYTES,
+    MAX_RECORDS, LimitError, RawRecord, limit, oversized_array, parse_chunk, read_chunk,
+)
 from .errors import ChannelNotFoundError, RecordingError
 from .writer import UNKNOWN_SCHEMA
 
@@ -130,6 +134,37 @@ def _complete_prefix(data: bytes) -> tuple[int, bool]:
     return pos, False
 
 
+class _Budget:
+    """What one file has used of the caps of `castsim.recorder.bounds` while it is read."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.n_records = 0
+        self.n_bytes = 0
+
+    def records(self, n: int, at: int) -> None:
+        self.n_records += n
+        if self.n_records > MAX_RECORDS:
+            raise limit("MAX_RECORDS", MAX_RECORDS, f"{self.path}: more than {MAX_RECORDS} records (byte {at})")
+
+    def data(self, n: int, at: int) -> None:
+        self.n_bytes += n
+        if self.n_bytes > MAX_DATA_BYTES:
+            raise limit("MAX_DATA_BYTES", MAX_DATA_BYTES,
+                        f"{self.path}: more than {MAX_DATA_BYTES} bytes of records (byte {at})")
+
+    def chunk(self, declared: int, at: int) -> None:
+        if declared > MAX_CHUNK_BYTES:
+            raise limit("MAX_CHUNK_BYTES", MAX_CHUNK_BYTES,
+                        f"a chunk declaring {declared} bytes uncompressed")
+        self.data(declared, at)
+
+    def channels(self, table: Mapping[int, Any], at: int) -> None:
+        if len(table) >= MAX_CHANNELS:
+            raise limit("MAX_CHANNELS", MAX_CHANNELS,
+                        f"{self.path}: more than {MAX_CHANNELS} channels or schemas (byte {at})")
+
+
 class Recording:
     """A castsim MCAP recording held in memory. Use ``Recording.open(path)``."""
 
@@ -140,7 +175,8 @@ class Recording:
         self._raw: dict[str, list[RawMessage]] = {}
         self._decoded: dict[str, list[Message | None]] = {}
         self._metadata: dict[str, dict[str, str]] = {}
-        self._pending: list[McapMessage] = []
+        self._pending: list[RawRecord] = []
+        self._encoding: dict[str, str] = {}  # key -> message encoding
         self.finalized = False
         self.recovery: Recovery | None = None
         self.header_library = ""
@@ -162,7 +198,7 @@ class Recording:
         holds no payloads (`raw` is empty), channels, schemas or metadata."""
         self = cls.__new__(cls)
         self.path = Path(path)
-        self._channels, self._schemas, self._metadata, self._pending = {}, {}, {}, []
+        self._channels, self._schemas, self._metadata, self._pending, self._encoding = {}, {}, {}, [], {}
         self._raw = {key: [] for key in messages}
         self._decoded = {key: list(msgs) for key, msgs in messages.items()}
         self.finalized = True
@@ -174,6 +210,9 @@ class Recording:
     # ---------------------------------------------------------------------- loading
     def _load(self) -> None:
         try:
+            size = self.path.stat().st_size
+            if size > MAX_FILE_BYTES:
+                raise limit("MAX_FILE_BYTES", MAX_FILE_BYTES, f"path: {self.path} has {size} bytes")
             data = self.path.read_bytes()
         except OSError as exc:
             raise RecordingError(f"path: cannot read {self.path}: {exc}") from exc
@@ -185,6 +224,7 @@ class Recording:
         chunks = bad_chunks = bad_records = messages = 0
         crc_note = ""
         in_summary = False
+        budget = _Budget(self.path)
         # Record by record, so that one damaged record (a flipped byte: bad CRC, a zstd
         # error, bad UTF-8 in a string ...) costs that record, not the file.
         pos = len(_MAGIC)
@@ -194,14 +234,23 @@ class Recording:
             rec_end = pos + _RECORD_HEAD + length
             raw = data[pos:rec_end]
             start, pos = pos, rec_end
+            budget.records(1, start)
             if opcode == Opcode.FOOTER:
                 crc_note += _summary_crc_note(data, raw, start)
                 break
             if in_summary and opcode not in (Opcode.SCHEMA, Opcode.CHANNEL):
                 continue  # indexes and statistics: the scan above needs none of them
+            if opcode != Opcode.CHUNK:
+                budget.data(length, start)
             try:
-                record = _parse_one(raw)
-                inner = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else None
+                record = parse_chunk(raw) if opcode == Opcode.CHUNK else _parse_one(raw)
+                inner = None
+                if isinstance(record, Chunk):
+                    budget.chunk(record.uncompressed_size, start)
+                    inner = read_chunk(record)
+            except LimitError as exc:
+                msg = str(exc)
+                raise LimitError(msg if msg.startswith(str(self.path)) else f"{self.path}: {msg} (byte {start})") from None
             except Exception as exc:  # noqa: BLE001 - bad CRC, ZstdError, UnicodeDecodeError ...
                 if opcode == Opcode.CHUNK:
                     bad_chunks += 1
@@ -212,8 +261,9 @@ class Recording:
                 continue
             if inner is not None:
                 chunks += 1
+                budget.records(len(inner), start)
                 for rec in inner:
-                    messages += self._take(rec)
+                    messages += self._take(rec, budget, start)
             elif isinstance(record, DataEnd):
                 if record.data_section_crc and zlib.crc32(data[:start]) != record.data_section_crc:
                     crc_note += "; data section CRC mismatch (a byte outside the chunks changed)"
@@ -222,12 +272,17 @@ class Recording:
                 # the summary repeats schemas and channels: it may add one lost with a
                 # damaged chunk, never replace one read from the data section
                 if isinstance(record, Channel):
+                    if record.id not in self._channels:
+                        budget.channels(self._channels, start)
                     self._channels.setdefault(record.id, record)
                     self._raw.setdefault(record.topic, [])
                 elif isinstance(record, Schema):
+                    if record.id not in self._schemas:
+                        budget.channels(self._schemas, start)
                     self._schemas.setdefault(record.id, record)
             elif record is not None:
-                messages += self._take(record)
+                messages += self._take(record, budget, start)
+        del data
         # Group by channel only now: a Channel record lost with a damaged chunk is
         # repeated in the summary section of a finalized file.
         lost = 0
@@ -241,21 +296,32 @@ class Recording:
             log.warning("%s: %d messages on channels never declared (damaged chunk) dropped", self.path, lost)
             messages -= lost
         self._pending.clear()
+        self._encoding = {ch.topic: ch.message_encoding for ch in self._channels.values()}
         self.finalized = closed
         if not closed or bad_chunks or bad_records or crc_note:
             self.recovery = Recovery(messages, chunks, bad_chunks,
-                                     len(data) - end - (len(_MAGIC) if closed else 0), closed,
+                                     size - end - (len(_MAGIC) if closed else 0), closed,
                                      bad_records=bad_records, crc=crc_note.lstrip("; "))
             log.warning("%s: %s", self.path, self.recovery.describe())
 
-    def _take(self, rec: Any) -> int:
-        if isinstance(rec, McapMessage):
+    def _take(self, rec: Any, budget: "_Budget", at: int) -> int:
+        if isinstance(rec, RawRecord):
             self._pending.append(rec)
             return 1
+        if isinstance(rec, McapMessage):
+            if len(rec.data) > MAX_PAYLOAD_BYTES:
+                raise limit("MAX_PAYLOAD_BYTES", MAX_PAYLOAD_BYTES,
+                            f"{self.path}: a message payload of {len(rec.data)} bytes (byte {at})")
+            self._pending.append(RawRecord(rec.channel_id, rec.log_time, rec.publish_time, rec.data))
+            return 1
         if isinstance(rec, Channel):
+            if rec.id not in self._channels:
+                budget.channels(self._channels, at)
             self._channels[rec.id] = rec
             self._raw.setdefault(rec.topic, [])
         elif isinstance(rec, Schema):
+            if rec.id not in self._schemas:
+                budget.channels(self._schemas, at)
             self._schemas[rec.id] = rec
         elif isinstance(rec, Metadata):
             self._metadata.setdefault(rec.name, {}).update(rec.metadata)
@@ -310,9 +376,8 @@ class Recording:
         return {s.name: (s.encoding, s.data) for s in self._schemas.values()}
 
     def channel_encoding(self, key: str) -> str:
-        for ch in self._channels.values():
-            if ch.topic == key:
-                return ch.message_encoding
+        if key in self._encoding:
+            return self._encoding[key]
         raise ChannelNotFoundError(f"key: {key!r} is not in {self.path}")
 
     def count(self, key: str) -> int:
@@ -396,7 +461,11 @@ class Recording:
             out: list[Message | None] = []
             for m in self._raw_of(key):
                 try:
-                    out.append(codec.decode(m.data))
+                    msg = codec.decode(m.data)
+                    too_big = oversized_array(msg)
+                    if too_big is not None:
+                        raise RecordingError(too_big)
+                    out.append(msg)
                 except Exception as exc:  # noqa: BLE001 - a recorded bad payload is data, not a crash
                     log.debug("%s: undecodable payload on %s: %s", self.path, key, exc)
                     out.append(None)
@@ -491,7 +560,8 @@ class Recording:
             return np.zeros(0), np.zeros((0, 0, 2))
         n = {m.positions.shape for m in msgs}
         if len(n) != 1:
-            raise RecordingError(f"positions: {body} shapes have differing shapes {sorted(n)}")
+            raise RecordingError(f"{self.path}: positions: {body} shapes have differing shapes "
+                                 f"{sorted(n)[:4]}{' ...' if len(n) > 4 else ''}")
         return np.array([m.t for m in msgs]), np.stack([m.positions for m in msgs])
 
     def summary(self) -> dict[str, Any]:

@@ -25,9 +25,10 @@ from typing import Any
 
 from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from .bounds import MAX_FILE_BYTES, LimitError, RawRecord, limit, parse_chunk, read_chunk
 from .errors import RecordingError
 from .writer import software_version
 
@@ -67,7 +68,7 @@ class Salvage:
 
     @property
     def message_count(self) -> int:
-        return sum(isinstance(r, Message) for r in self.items)
+        return sum(isinstance(r, (Message, RawRecord)) for r in self.items)
 
 
 def _parse_one(record: bytes) -> Any:
@@ -81,6 +82,9 @@ def salvage(path: str | os.PathLike[str]) -> Salvage:
     Raises RecordingError when the file cannot be read or is not MCAP."""
     path = Path(path)
     try:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise limit("MAX_FILE_BYTES", MAX_FILE_BYTES, f"path: {path} has {size} bytes")
         data = path.read_bytes()
     except OSError as exc:
         raise RecordingError(f"path: cannot read {path}: {exc}") from exc
@@ -95,7 +99,7 @@ def salvage(path: str | os.PathLike[str]) -> Salvage:
     pos, n = len(MAGIC), len(data)
 
     def take(rec: Any) -> None:
-        if isinstance(rec, Message):
+        if isinstance(rec, (Message, RawRecord)):
             items.append(rec)
         elif isinstance(rec, Schema):
             schemas.setdefault(rec.id, rec)
@@ -117,8 +121,10 @@ def salvage(path: str | os.PathLike[str]) -> Salvage:
                           Opcode.CHUNK, Opcode.METADATA, Opcode.ATTACHMENT):
             continue  # indexes, statistics, data end ...: the writer makes new ones
         try:
-            rec = _parse_one(raw)
-            inner = breakup_chunk(rec, validate_crc=True) if isinstance(rec, Chunk) else None
+            rec = parse_chunk(raw) if opcode == Opcode.CHUNK else _parse_one(raw)
+            inner = read_chunk(rec) if isinstance(rec, Chunk) else None
+        except LimitError as exc:
+            raise LimitError(f"{path}: {exc} (byte {pos - len(raw)})") from None
         except Exception:  # noqa: BLE001 - bad CRC, bad compression (ZstdError ...), garbage
             if opcode == Opcode.CHUNK:
                 bad_chunks += 1
@@ -193,7 +199,7 @@ def recover(
     if out.exists() and src.exists() and os.path.samefile(src, out):
         raise RecordingError(f"out: {out} is the input file; write the recovered copy elsewhere")
     sv = salvage(src)
-    known = [m for m in sv.items if isinstance(m, Message) and m.channel_id in sv.channels]
+    known = [m for m in sv.items if isinstance(m, (Message, RawRecord)) and m.channel_id in sv.channels]
     orphaned = sv.message_count - len(known)
     if not known:
         why = f"{sv.chunks} complete chunks, {sv.bad_chunks} damaged, {sv.trailing_bytes} trailing bytes"
@@ -227,7 +233,7 @@ def recover(
                 return cid
 
             for rec in sv.items:
-                if isinstance(rec, Message):
+                if isinstance(rec, (Message, RawRecord)):
                     if rec.channel_id not in sv.channels:
                         continue
                     w.add_message(channel_id=channel_id(rec.channel_id), log_time=rec.log_time,

@@ -9,8 +9,9 @@ differ (or are too different to name a run in a column heading).
 """
 from __future__ import annotations
 
-import tomllib
 from typing import Any, Mapping, Sequence
+
+from .bounds import load_toml
 
 __all__ = ["MISSING", "flatten", "parse_scenario", "scenario_diff", "format_value", "format_diff",
            "run_labels"]
@@ -48,8 +49,8 @@ def parse_scenario(toml_text: str | None) -> dict[str, Any] | None:
     if toml_text is None:
         return None
     try:
-        return flatten(tomllib.loads(toml_text))
-    except (tomllib.TOMLDecodeError, TypeError):
+        return flatten(load_toml(toml_text))
+    except (ValueError, TypeError):  # TOMLDecodeError, nested past MAX_TOML_DEPTH
         return None
 
 

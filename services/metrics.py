@@ -165,8 +165,8 @@ def diagnostics_metrics(t: np.ndarray, fly_vel: np.ndarray, kinetic: np.ndarray,
     if fly_speed_max is not None and np.size(fly_speed_max) == t.size:
         raw = np.fmax(raw, np.asarray(fly_speed_max, dtype=float))
     out["fly_speed_raw_peak"] = float(np.max(raw))
-    if t.size >= 2:
-        step = float(np.median(np.diff(t)))
+    step = float(np.median(np.diff(t))) if t.size >= 2 else 0.0
+    if step > 0 and math.isfinite(average / step):  # all at one time (or 1e300 s apart): no running mean
         w = max(1, int(round(average / step)))
         if t.size >= w:
             kern = np.ones(w) / w

@@ -220,8 +220,7 @@ def resume_state(path: Path, scenario) -> tuple[str, str]:
     the same content as ``scenario.source`` (comments aside); ("redo", why) — absent, or
     a failed/unfinished recording of the same scenario; ("other", why) — a recording of a
     different scenario or not a castsim recording (not overwritten without --force)."""
-    import tomllib
-
+    from castsim.recorder.bounds import load_toml
     from castsim.recorder.reader import Recording
 
     if not path.exists():
@@ -237,9 +236,9 @@ def resume_state(path: Path, scenario) -> tuple[str, str]:
         return ("redo", "no scenario recorded (the run did not start)") if not finalized else \
             ("other", "holds no recorded scenario")
     try:
-        diff = _first_difference(tomllib.loads(recorded), tomllib.loads(scenario.source))
-    except tomllib.TOMLDecodeError:
-        return "other", "its recorded scenario is not valid TOML"
+        diff = _first_difference(load_toml(recorded), load_toml(scenario.source))
+    except ValueError as exc:  # TOMLDecodeError, or nested past MAX_TOML_DEPTH
+        return "other", f"its recorded scenario is not valid TOML ({str(exc)[:200]})"
     if diff is not None:
         return "other", f"recorded with a different scenario ({diff})"
     if finalized and ending == "completed":

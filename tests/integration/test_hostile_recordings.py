@@ -1,0 +1,154 @@
+"""Hostile recordings (issue 20 item 3): every castsim view reads a crafted file within
+512 MB and 10 s, and answers with exit 0 or 1 and at most one error line — never a
+traceback, never the terminal's escape sequences.
+
+The corpus (`hostile_recordings.write_corpus`: compression bombs, a 500 000-node Shape,
+60 000 channels, 400 000 records, a nested scenario TOML, ragged shapes, t = 0 and
+t = 1e300, ANSI escapes in names, a 3 GiB sparse file) is written into a temporary folder
+per run. Each command runs as a real ``python -m castsim`` process (2 at a time) under
+RLIMIT_AS 1 GiB (so a regression cannot take the machine's memory) and its peak RSS,
+from ``os.wait4``, must stay below 512 MB. Not the full product of 17 files x 6 commands
+(~100 processes of 1-3 s): inspect on every file, every command on the files the issue
+names, and for the other files a rotation of the commands so that each command meets
+each kind of attack at least once.
+"""
+from __future__ import annotations
+
+import os
+import resource
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+import hostile_recordings  # noqa: E402
+
+pytestmark = pytest.mark.timeout(600)
+
+RSS_LIMIT = 512 << 20   # the issue's bound
+AS_LIMIT = 1 << 30      # a guard for the machine, above the bound: a regression shows as RSS, not a crash
+TIME_LIMIT = 10.0       # s, the issue's bound
+
+VIEWS = ("plot", "compare", "animate", "export-foxglove", "export-csv")
+CAPS = {  # file -> the cap its error must name (refused when the file is opened)
+    "zstd_declares_1gib": "MAX_CHUNK_BYTES", "big_payload": "MAX_PAYLOAD_BYTES",
+    "lz4_many_records": "MAX_CHUNK_RECORDS", "many_small_chunks": "MAX_RECORDS",
+    "channels_60k": "MAX_CHANNELS", "huge_file": "MAX_FILE_BYTES",
+    "zstd_inflates_1gib": "damaged", "lz4_inflates": "damaged",
+}
+NAMED = ("deep_toml", "ragged_shapes", "all_t_zero", "t_1e300", "shape_bomb", "control_chars")
+OTHERS = ("deep_toml_table", "t_mixed_extreme", "huge_coordinates")
+
+
+def _pairs() -> list[tuple[str, str]]:
+    pairs = [("inspect", f) for f in hostile_recordings.BUILDERS]
+    pairs += [("inspect-json", f) for f in ("control_chars", "deep_toml", "zstd_declares_1gib")]
+    pairs += [(v, f) for f in NAMED for v in VIEWS]
+    rot = list(CAPS) + list(OTHERS)
+    pairs += [(VIEWS[i % len(VIEWS)], f) for i, f in enumerate(rot)]
+    pairs += [(VIEWS[(i + 2) % len(VIEWS)], f) for i, f in enumerate(OTHERS)]
+    return pairs
+
+
+PAIRS = _pairs()
+
+
+def _argv(cmd: str, f: Path, out: Path) -> list[str]:
+    n = f.stem
+    return {
+        "inspect": ["inspect", str(f)],
+        "inspect-json": ["inspect", "--json", "--scenario", str(f)],
+        "plot": ["plot", str(f), "-o", str(out / f"{n}.png")],
+        "compare": ["compare", str(f), str(f), "-o", str(out / f"{n}-compare.png")],
+        "animate": ["animate", str(f), "-o", str(out / f"{n}.gif"), "-q", "--dpi", "20"],
+        "export-foxglove": ["export-foxglove", str(f), str(out / f"{n}-fox.mcap")],
+        "export-csv": ["export-csv", str(f), str(out / f"{n}-csv")],
+    }[cmd]
+
+
+def _limit() -> None:
+    resource.setrlimit(resource.RLIMIT_AS, (AS_LIMIT, AS_LIMIT))
+
+
+class _Wait4Popen(subprocess.Popen):
+    """Popen whose wait records the child's peak RSS (os.wait4's ru_maxrss, KiB on Linux)."""
+
+    def _try_wait(self, wait_flags):
+        try:
+            pid, sts, ru = os.wait4(self.pid, wait_flags)
+        except ChildProcessError:
+            return self.pid, 0
+        if pid == self.pid:
+            self._rss = ru.ru_maxrss * 1024
+        return pid, sts
+
+
+def run_bounded(argv: list[str], cwd: Path) -> dict:
+    """Run ``python -m castsim ARGV``: exit code, stdout, stderr, wall s, peak RSS bytes."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CASTSIM_")}
+    t0 = time.monotonic()
+    p = _Wait4Popen([sys.executable, "-m", "castsim", *argv], cwd=cwd, env=env, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, preexec_fn=_limit, start_new_session=True)
+    try:
+        out, err = p.communicate(timeout=4 * TIME_LIMIT)
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        out, err = p.communicate()
+    wall = time.monotonic() - t0
+    return {"rc": p.returncode, "out": out.decode(errors="replace"), "err": err.decode(errors="replace"),
+            "wall": wall, "rss": getattr(p, "_rss", None)}
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    """{(command, file): result} of every pair, run two at a time."""
+    d = tmp_path_factory.mktemp("hostile")
+    corpus = hostile_recordings.write_corpus(d / "corpus")
+    out = d / "out"
+    out.mkdir()
+    with ThreadPoolExecutor(2) as ex:
+        got = dict(zip(PAIRS, ex.map(lambda pair: run_bounded(_argv(pair[0], corpus[pair[1]], out), d), PAIRS)))
+    yield got
+    shutil.rmtree(d, ignore_errors=True)
+
+
+@pytest.mark.parametrize("cmd,name", PAIRS, ids=[f"{c}-{f}" for c, f in PAIRS])
+def test_hostile_file(results, cmd, name):
+    r = results[(cmd, name)]
+    what = f"castsim {cmd} on {name}: rc {r['rc']}, {r['wall']:.1f} s, rss {r['rss']}\n{r['err'][-2000:]}"
+    assert r["rc"] in (0, 1), what
+    assert "Traceback" not in r["err"], what
+    assert r["wall"] < TIME_LIMIT, what
+    assert r["rss"] is not None and r["rss"] < RSS_LIMIT, what
+    if r["rc"] == 1:  # one line naming the file and the problem
+        lines = r["err"].strip().splitlines()
+        assert len(lines) == 1 and f"{name}.mcap" in lines[0], what
+    if name in CAPS:
+        assert r["rc"] == 1 and CAPS[name] in r["err"], what
+    assert "\x1b" not in r["out"] + r["err"], what  # escapes from the file are shown, not sent
+    if name == "control_chars" and cmd == "inspect":
+        assert "\\x1b[31mRED" in r["out"], what
+
+
+def test_sweep_resume_refuses_hostile_recordings(tmp_path):
+    """`castsim sweep --resume` reads the recording at a case's path: a bomb, a nested
+    TOML or times of 1e300 there give one refusal line naming it (exit 2: nothing ran)."""
+    corpus = tmp_path / "corpus"
+    corpus.mkdir()
+    for name in ("zstd_declares_1gib", "deep_toml", "t_1e300", "channels_60k"):
+        src = hostile_recordings.BUILDERS[name](corpus)
+        case_dir = tmp_path / name
+        case_dir.mkdir()
+        shutil.copy(src, case_dir / "duration=0.01.mcap")
+        r = run_bounded(["sweep", "rigid-paper", "--set", "run.duration=0.01", "--out-dir", str(case_dir),
+                         "--resume"], tmp_path)
+        what = f"sweep --resume over {name}: rc {r['rc']}, {r['wall']:.1f} s, rss {r['rss']}\n{r['err'][-2000:]}"
+        assert r["rc"] == 2, what
+        assert "Traceback" not in r["err"] and "duration=0.01.mcap" in r["err"], what
+        assert r["wall"] < TIME_LIMIT and r["rss"] is not None and r["rss"] < RSS_LIMIT, what
