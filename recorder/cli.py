@@ -8,6 +8,10 @@ given to plot/compare/export-foxglove, nothing recovered — named with what is 
 one line on stderr (`problem`); 2 usage errors and refused outputs (an existing file
 without ``-f/--force``, an unwritable path, an image type matplotlib cannot write),
 checked before any work. A finalized recording of a failed run is used and marked.
+A file past a cap of `castsim.recorder.bounds` (sizes, records, channels, TOML depth) is
+refused naming the cap (exit 1); anything else a file's content makes a view fail on is
+one line naming the file (`guarded`); what is printed from a file has its control
+characters escaped (`say`).
 """
 from __future__ import annotations
 

@@ -6,6 +6,9 @@ need the summary section, so it also reads a file that was never finalized (reco
 killed): the scan stops at the first incomplete record, every complete chunk before it
 is kept, and ``recovery`` says how many messages and chunks were recovered and how many
 trailing bytes were dropped. A chunk whose CRC does not match is skipped and counted.
+A file past a cap of `castsim.recorder.bounds` (file, record and chunk sizes, record and
+channel counts) raises `castsim.recorder.bounds.LimitError` naming the cap; chunks are
+inflated only up to their declared size.
 
 Payloads are decoded with ``castsim.protocol.codec.decode`` on first use. Sim time per message
 is the message's own ``t``; the MCAP log time (ns) is kept beside it.

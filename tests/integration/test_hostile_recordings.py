@@ -42,8 +42,8 @@ CAPS = {  # file -> the cap its error must name (refused when the file is opened
     "channels_60k": "MAX_CHANNELS", "huge_file": "MAX_FILE_BYTES",
     "zstd_inflates_1gib": "damaged", "lz4_inflates": "damaged",
 }
-NAMED = ("deep_toml", "ragged_shapes", "all_t_zero", "t_1e300", "shape_bomb", "control_chars")
-OTHERS = ("deep_toml_table", "t_mixed_extreme", "huge_coordinates")
+NAMED = ("deep_toml", "ragged_shapes", "all_t_zero", "t_1e300")  # every view on these
+OTHERS = ("deep_toml_table", "t_mixed_extreme", "huge_coordinates", "shape_bomb", "control_chars")
 
 
 def _pairs() -> list[tuple[str, str]]:
