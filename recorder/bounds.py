@@ -41,6 +41,11 @@ MAX_ARRAY_VALUES = 1 << 18
 """Values of one array in a decoded message (2 MiB of float64; an FE rod of 10 000
 elements has 20 002 shape values); a message past it counts as undecodable."""
 
+MAX_SHAPE_NODES = 1_000_000
+"""Nodes over all Shape messages of one key that a view draws or writes (a 1 s cast of a
+10 000-element FE rod with a snapshot every 10 windows: 1 000 000; the default cast:
+3 100): the views' work grows with it (export-csv ~2 µs, export-foxglove ~4 µs a node)."""
+
 _MESSAGE_HEAD = 22  # channel id u16, sequence u32, log time u64, publish time u64
 _RECORD_HEAD = 9
 

@@ -55,8 +55,8 @@ def guarded(command: str, handler: Callable[[argparse.Namespace], int]) -> Calla
                 return handler(args)
         except RecorderError as exc:
             say(f"castsim {command}: error: {exc}", file=sys.stderr)
-        except (KeyboardInterrupt, SystemExit, BrokenPipeError):
-            raise
+        except (KeyboardInterrupt, SystemExit, BrokenPipeError, SyntaxError, ImportError):
+            raise  # not the file's doing
         except Exception as exc:  # noqa: BLE001 - see the docstring
             why = f"{type(exc).__name__}: {exc}"[:300]
             say(f"castsim {command}: error: {', '.join(map(str, files))}: cannot be used ({why})",

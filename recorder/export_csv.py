@@ -20,6 +20,7 @@ A file is written only when the recording holds its channel; `CSV_FILES` lists t
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 import os
 from dataclasses import dataclass
@@ -113,9 +114,11 @@ def _rows(rec: Recording, name: str) -> Iterator[Sequence[object]]:
                 last[m.window] = m  # type: ignore[attr-defined]
         for w in sorted(last):
             m = last[w]
-            t = _num(m.t)  # type: ignore[attr-defined]
-            for node, (x, y) in enumerate(np.asarray(m.positions).reshape(-1, 2)):  # type: ignore[attr-defined]
-                yield (t, w, node, _num(x), _num(y))
+            pos = np.asarray(m.positions).reshape(-1, 2)  # type: ignore[attr-defined]
+            # the codec admits finite positions only: csv writes a float as repr, as _num does
+            # (row by row through _num took 18 µs a node: 6 M nodes, 2 minutes)
+            yield from zip(itertools.repeat(_num(m.t)), itertools.repeat(w), range(len(pos)),  # type: ignore[attr-defined]
+                           pos[:, 0].tolist(), pos[:, 1].tolist())
 
 
 def check_targets(rec: Recording, directory: str | os.PathLike[str], force: bool) -> list[Path]:
@@ -138,13 +141,12 @@ def export_csv(rec: Recording, directory: str | os.PathLike[str], *, force: bool
         d.mkdir(parents=True, exist_ok=True)
         for path in targets:
             tmp = path.with_name(path.name + ".part")
-            n = 0
             with open(tmp, "w", newline="", encoding="utf-8") as f:
                 w = csv.writer(f, lineterminator="\n")
                 w.writerow(CSV_FILES[path.name])
-                for row in _rows(rec, path.name):
-                    w.writerow(row)
-                    n += 1
+                counter = itertools.count()
+                w.writerows(row for row, _ in zip(_rows(rec, path.name), counter))
+                n = next(counter)
             os.replace(tmp, path)
             rows[path.name] = n
     except OSError as exc:

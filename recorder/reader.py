@@ -36,10 +36,10 @@ from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message as Mca
 from mcap.stream_reader import StreamReader
 
 from castsim.protocol import codec
-from castsim.protocol.messages import MESSAGE_TYPES, Message
+from castsim.protocol.messages import MESSAGE_TYPES, Message, Shape
 
 from .bounds import (
-    MAX_CHANNELS, MAX_CHUNK_BYTES, MAX_DATA_BYTES, MAX_FILE_BYTES, MAX_PAYLOAD_BYTES,
+    MAX_CHANNELS, MAX_CHUNK_BYTES, MAX_SHAPE_NODES, MAX_DATA_BYTES, MAX_FILE_BYTES, MAX_PAYLOAD_BYTES,
     MAX_RECORDS, LimitError, RawRecord, limit, oversized_array, parse_chunk, read_chunk,
 )
 from .errors import ChannelNotFoundError, RecordingError
@@ -452,7 +452,8 @@ class Recording:
             return self._raw[key]
         except KeyError:
             raise ChannelNotFoundError(
-                f"key: {key!r} is not in {self.path} (keys: {self.keys()})"
+                f"key: {key!r} is not in {self.path} (keys: {self.keys()[:10]}"
+                f"{f' and {len(self._raw) - 10} more' if len(self._raw) > 10 else ''})"
             ) from None
 
     def raw(self, key: str) -> list[RawMessage]:
@@ -480,8 +481,13 @@ class Recording:
         return sum(m is None for m in self._decode_all(key))
 
     def messages(self, key: str) -> list[Message]:
-        """Decoded messages of ``key`` in recorded order (undecodable payloads left out)."""
-        return [m for m in self._decode_all(key) if m is not None]
+        """Decoded messages of ``key`` in recorded order (undecodable payloads left out).
+        `LimitError` for Shape messages of more than `MAX_SHAPE_NODES` nodes in all."""
+        msgs = [m for m in self._decode_all(key) if m is not None]
+        nodes = sum(m.positions.shape[0] for m in msgs if isinstance(m, Shape))
+        if nodes > MAX_SHAPE_NODES:
+            raise limit("MAX_SHAPE_NODES", MAX_SHAPE_NODES, f"{self.path}: {key} holds {nodes} shape nodes in all")
+        return msgs
 
     def arrays(self, key: str, *, committed: bool = False) -> dict[str, np.ndarray]:
         """Fields of ``key``'s messages stacked along a first axis of length m.

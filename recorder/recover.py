@@ -28,7 +28,7 @@ from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, 
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from .bounds import MAX_FILE_BYTES, LimitError, RawRecord, limit, parse_chunk, read_chunk
+from .bounds import MAX_CHANNELS, MAX_FILE_BYTES, MAX_RECORDS, LimitError, RawRecord, limit, parse_chunk, read_chunk
 from .errors import RecordingError
 from .writer import software_version
 
@@ -105,6 +105,10 @@ def salvage(path: str | os.PathLike[str]) -> Salvage:
             schemas.setdefault(rec.id, rec)
         elif isinstance(rec, Channel):
             channels.setdefault(rec.id, rec)
+        if len(channels) > MAX_CHANNELS or len(schemas) > MAX_CHANNELS:
+            raise limit("MAX_CHANNELS", MAX_CHANNELS, f"{path}: more than {MAX_CHANNELS} channels or schemas")
+
+    records = 0
 
     while pos + _HEAD <= n:
         opcode = data[pos]
@@ -132,6 +136,9 @@ def salvage(path: str | os.PathLike[str]) -> Salvage:
                 bad_records += 1
             damaged += len(raw)
             continue
+        records += 1 + (len(inner) if inner is not None else 0)
+        if records > MAX_RECORDS:
+            raise limit("MAX_RECORDS", MAX_RECORDS, f"{path}: more than {MAX_RECORDS} records (byte {pos - len(raw)})")
         if inner is not None:
             chunks += 1
             for r in inner:

@@ -204,6 +204,39 @@ def shape_bomb(d: Path) -> Path:
     return p
 
 
+def _line_shapes(d: Path, name: str, count: int, nodes: int) -> Path:
+    """A small cast plus ``count`` line Shapes of ``nodes`` nodes (zeros, one zstd chunk each)."""
+    import zstandard
+
+    base = _fake_recording(d / f"_base_{name}.mcap", windows=20, shape_every=0).read_bytes()
+    body = b""
+    for k in range(count):
+        recs = (channel(200, "castsim/cast/line/shape") if k == 0 else b"") + message(
+            200, _shape_payload(nodes, t=0.001 * (k + 1), window=k), 1_000_000 * (k + 1))
+        body += chunk(zstandard.compress(recs), len(recs), "zstd")
+    end = base.index(bytes([0x0F]) + struct.pack("<Q", 4))
+    p = d / f"{name}.mcap"
+    p.write_bytes(base[:end] + body + record(0x0F, struct.pack("<I", 0))
+                  + record(0x02, struct.pack("<QQI", 0, 0, 0)) + MAGIC)
+    (d / f"_base_{name}.mcap").unlink()
+    return p
+
+
+def shapes_at_cap(d: Path) -> Path:
+    """8 line Shapes of 125 000 nodes: MAX_SHAPE_NODES exactly, each under MAX_ARRAY_VALUES
+    (16 MB of records): every view's work at the caps, which must still fit the bounds."""
+    from castsim.recorder.bounds import MAX_SHAPE_NODES
+
+    return _line_shapes(d, "shapes_at_cap", 8, MAX_SHAPE_NODES // 8)
+
+
+def shapes_past_cap(d: Path) -> Path:
+    """9 line Shapes of 125 000 nodes: past MAX_SHAPE_NODES."""
+    from castsim.recorder.bounds import MAX_SHAPE_NODES
+
+    return _line_shapes(d, "shapes_past_cap", 9, MAX_SHAPE_NODES // 8)
+
+
 def big_payload(d: Path) -> Path:
     """One 20 MiB message payload in a zstd chunk (of zeros)."""
     import zstandard
@@ -306,7 +339,7 @@ def huge_file(d: Path) -> Path:
 BUILDERS: dict[str, Callable[[Path], Path]] = {
     f.__name__: f for f in (
         zstd_declares_1gib, zstd_inflates_1gib, lz4_many_records, lz4_inflates, many_small_chunks,
-        channels_60k, shape_bomb, big_payload, deep_toml, deep_toml_table, ragged_shapes, all_t_zero,
+        channels_60k, shape_bomb, shapes_at_cap, shapes_past_cap, big_payload, deep_toml, deep_toml_table, ragged_shapes, all_t_zero,
         t_1e300, t_mixed_extreme, huge_coordinates, control_chars, huge_file,
     )
 }

@@ -1,13 +1,14 @@
 """Hostile recordings (issue 20 item 3): every castsim view reads a crafted file within
-512 MB and 10 s, and answers with exit 0 or 1 and at most one error line — never a
+512 MB and 10 s of CPU, and answers with exit 0 or 1 and at most one error line — never a
 traceback, never the terminal's escape sequences.
 
 The corpus (`hostile_recordings.write_corpus`: compression bombs, a 500 000-node Shape,
 60 000 channels, 400 000 records, a nested scenario TOML, ragged shapes, t = 0 and
 t = 1e300, ANSI escapes in names, a 3 GiB sparse file) is written into a temporary folder
 per run. Each command runs as a real ``python -m castsim`` process (2 at a time) under
-RLIMIT_AS 1 GiB (so a regression cannot take the machine's memory) and its peak RSS,
-from ``os.wait4``, must stay below 512 MB. Not the full product of 17 files x 6 commands
+RLIMIT_AS 1 GiB (so a regression cannot take the machine's memory); its peak RSS and CPU
+time, from ``os.wait4``, must stay below 512 MB and 10 s (CPU, not wall time: the bound
+holds on a loaded 2-core machine; wall time only guards against a hang). Not the full product of 17 files x 6 commands
 (~100 processes of 1-3 s): inspect on every file, every command on the files the issue
 names, and for the other files a rotation of the commands so that each command meets
 each kind of attack at least once.
@@ -33,7 +34,8 @@ pytestmark = pytest.mark.timeout(600)
 
 RSS_LIMIT = 512 << 20   # the issue's bound
 AS_LIMIT = 1 << 30      # a guard for the machine, above the bound: a regression shows as RSS, not a crash
-TIME_LIMIT = 10.0       # s, the issue's bound
+CPU_LIMIT = 10.0        # s of CPU (user + system) of the process: the issue's 10 s, whatever the load
+WALL_LIMIT = 120.0      # s: a hang, on a 2-core machine under any load
 
 VIEWS = ("plot", "compare", "animate", "export-foxglove", "export-csv")
 CAPS = {  # file -> the cap its error must name (refused when the file is opened)
@@ -42,7 +44,8 @@ CAPS = {  # file -> the cap its error must name (refused when the file is opened
     "channels_60k": "MAX_CHANNELS", "huge_file": "MAX_FILE_BYTES",
     "zstd_inflates_1gib": "damaged", "lz4_inflates": "damaged",
 }
-NAMED = ("deep_toml", "ragged_shapes", "all_t_zero", "t_1e300")  # every view on these
+VIEW_CAPS = {"shapes_past_cap": "MAX_SHAPE_NODES"}  # listed by inspect, refused by the views
+NAMED = ("deep_toml", "ragged_shapes", "all_t_zero", "t_1e300", "shapes_at_cap")  # every view on these
 OTHERS = ("deep_toml_table", "t_mixed_extreme", "huge_coordinates", "shape_bomb", "control_chars")
 
 
@@ -50,9 +53,10 @@ def _pairs() -> list[tuple[str, str]]:
     pairs = [("inspect", f) for f in hostile_recordings.BUILDERS]
     pairs += [("inspect-json", f) for f in ("control_chars", "deep_toml", "zstd_declares_1gib")]
     pairs += [(v, f) for f in NAMED for v in VIEWS]
-    rot = list(CAPS) + list(OTHERS)
+    rot = list(CAPS) + list(OTHERS) + list(VIEW_CAPS)
     pairs += [(VIEWS[i % len(VIEWS)], f) for i, f in enumerate(rot)]
     pairs += [(VIEWS[(i + 2) % len(VIEWS)], f) for i, f in enumerate(OTHERS)]
+    pairs += [("recover", f) for f in CAPS]
     return pairs
 
 
@@ -69,6 +73,7 @@ def _argv(cmd: str, f: Path, out: Path) -> list[str]:
         "animate": ["animate", str(f), "-o", str(out / f"{n}.gif"), "-q", "--dpi", "20"],
         "export-foxglove": ["export-foxglove", str(f), str(out / f"{n}-fox.mcap")],
         "export-csv": ["export-csv", str(f), str(out / f"{n}-csv")],
+        "recover": ["recover", str(f), str(out / f"{n}-recovered.mcap")],
     }[cmd]
 
 
@@ -77,7 +82,8 @@ def _limit() -> None:
 
 
 class _Wait4Popen(subprocess.Popen):
-    """Popen whose wait records the child's peak RSS (os.wait4's ru_maxrss, KiB on Linux)."""
+    """Popen whose wait records the child's peak RSS (os.wait4's ru_maxrss, KiB on Linux)
+    and its CPU time (user + system, s)."""
 
     def _try_wait(self, wait_flags):
         try:
@@ -86,6 +92,7 @@ class _Wait4Popen(subprocess.Popen):
             return self.pid, 0
         if pid == self.pid:
             self._rss = ru.ru_maxrss * 1024
+            self._cpu = ru.ru_utime + ru.ru_stime
         return pid, sts
 
 
@@ -96,13 +103,13 @@ def run_bounded(argv: list[str], cwd: Path) -> dict:
     p = _Wait4Popen([sys.executable, "-m", "castsim", *argv], cwd=cwd, env=env, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, preexec_fn=_limit, start_new_session=True)
     try:
-        out, err = p.communicate(timeout=4 * TIME_LIMIT)
+        out, err = p.communicate(timeout=WALL_LIMIT)
     except subprocess.TimeoutExpired:
         os.killpg(p.pid, signal.SIGKILL)
         out, err = p.communicate()
     wall = time.monotonic() - t0
     return {"rc": p.returncode, "out": out.decode(errors="replace"), "err": err.decode(errors="replace"),
-            "wall": wall, "rss": getattr(p, "_rss", None)}
+            "wall": wall, "rss": getattr(p, "_rss", None), "cpu": getattr(p, "_cpu", None)}
 
 
 @pytest.fixture(scope="module")
@@ -121,16 +128,21 @@ def results(tmp_path_factory):
 @pytest.mark.parametrize("cmd,name", PAIRS, ids=[f"{c}-{f}" for c, f in PAIRS])
 def test_hostile_file(results, cmd, name):
     r = results[(cmd, name)]
-    what = f"castsim {cmd} on {name}: rc {r['rc']}, {r['wall']:.1f} s, rss {r['rss']}\n{r['err'][-2000:]}"
+    what = (f"castsim {cmd} on {name}: rc {r['rc']}, {r['wall']:.1f} s wall, {r['cpu']} s cpu, "
+            f"rss {r['rss']}\n{r['err'][-2000:]}")
     assert r["rc"] in (0, 1), what
     assert "Traceback" not in r["err"], what
-    assert r["wall"] < TIME_LIMIT, what
+    assert r["wall"] < WALL_LIMIT and r["cpu"] is not None and r["cpu"] < CPU_LIMIT, what
     assert r["rss"] is not None and r["rss"] < RSS_LIMIT, what
     if r["rc"] == 1:  # one line naming the file and the problem
         lines = r["err"].strip().splitlines()
         assert len(lines) == 1 and f"{name}.mcap" in lines[0], what
     if name in CAPS:
         assert r["rc"] == 1 and CAPS[name] in r["err"], what
+    if name in VIEW_CAPS and not cmd.startswith("inspect"):
+        assert r["rc"] == 1 and VIEW_CAPS[name] in r["err"], what
+    if name == "shapes_at_cap":  # at the caps, not past them: the views do their work
+        assert r["rc"] == 0, what
     assert "\x1b" not in r["out"] + r["err"], what  # escapes from the file are shown, not sent
     if name == "control_chars" and cmd == "inspect":
         assert "\\x1b[31mRED" in r["out"], what
@@ -148,7 +160,9 @@ def test_sweep_resume_refuses_hostile_recordings(tmp_path):
         shutil.copy(src, case_dir / "duration=0.01.mcap")
         r = run_bounded(["sweep", "rigid-paper", "--set", "run.duration=0.01", "--out-dir", str(case_dir),
                          "--resume"], tmp_path)
-        what = f"sweep --resume over {name}: rc {r['rc']}, {r['wall']:.1f} s, rss {r['rss']}\n{r['err'][-2000:]}"
+        what = (f"sweep --resume over {name}: rc {r['rc']}, {r['wall']:.1f} s wall, {r['cpu']} s cpu, "
+                f"rss {r['rss']}\n{r['err'][-2000:]}")
         assert r["rc"] == 2, what
         assert "Traceback" not in r["err"] and "duration=0.01.mcap" in r["err"], what
-        assert r["wall"] < TIME_LIMIT and r["rss"] is not None and r["rss"] < RSS_LIMIT, what
+        assert r["wall"] < WALL_LIMIT and r["cpu"] is not None and r["cpu"] < CPU_LIMIT, what
+        assert r["rss"] is not None and r["rss"] < RSS_LIMIT, what
