@@ -21,7 +21,6 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Schema
 
 from .errors import RecordingError
-from .writer import MAX_CHANNELS as _WRITER_MAX_CHANNELS
 
 MAX_FILE_BYTES = 128 << 20
 """Bytes of a recording file (it is read whole)."""
@@ -34,9 +33,9 @@ MAX_CHUNK_RECORDS = 200_000
 MAX_RECORDS = 400_000
 """Records in the file, counting those inside chunks (a 1 s default cast: ~5 000)."""
 MAX_PAYLOAD_BYTES = 16 << 20
-"""Bytes of one message payload."""
-MAX_CHANNELS = _WRITER_MAX_CHANNELS
-"""Channels (and schemas) of a file: what castsim's recorder writes at most (4096)."""
+"""Bytes of one message payload (castsim's recorder does not record a larger one)."""
+MAX_CHANNELS = 4096
+"""Channels (and schemas) of a file; castsim's recorder writes at most as many keys."""
 MAX_ARRAY_VALUES = 1 << 18
 """Values of one array in a decoded message (2 MiB of float64; an FE rod of 10 000
 elements has 20 002 shape values); a message past it counts as undecodable."""

@@ -14,7 +14,9 @@ latest sim time seen as its log time, it does not move that time on, and it is c
 in ``odd_times`` (the "recording" metadata record). The recorder never dies on input.
 
 Bounds: at most `MAX_CHANNELS` keys (MCAP channel ids are 16 bit); a message on a key
-beyond that is not recorded and is counted in ``rejected``.
+beyond that, or larger than `castsim.recorder.bounds.MAX_PAYLOAD_BYTES` (16 MiB: what the
+reader reads), is not recorded and is counted in ``rejected``; ``chunk_size`` is at most
+`MAX_CHUNK_SIZE` (16 MiB), so that every chunk written is one the reader reads.
 
 Write failures: an OSError from the file (disk full, quota, I/O error) raises
 `RecorderWriteError` naming the file ("no space left on device"); the recorder then
@@ -43,6 +45,7 @@ from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 from castsim.protocol import codec, schemas
 from castsim.protocol.messages import MESSAGE_TYPES, PROTOCOL_VERSION
 
+from . import bounds as _bounds
 from .errors import RecorderClosedError, RecorderError, RecorderWriteError
 
 log = logging.getLogger(__name__)
@@ -65,8 +68,12 @@ def software_version() -> str:
 
 MAX_LOG_TIME_NS = 2**63 - 1
 """Largest log time written (ns; int64, what MCAP tools read safely)."""
-MAX_CHANNELS = 4096
-"""Keys one recording holds at most (a castsim run uses about ten)."""
+# Keys one recording holds at most (a castsim run uses about ten); payloads larger than the
+# reader reads are not recorded either (`castsim.recorder.bounds`).
+MAX_CHANNELS = _bounds.MAX_CHANNELS
+MAX_CHUNK_SIZE = 16 << 20
+"""Largest ``chunk_size``: the reader refuses a chunk above `castsim.recorder.bounds.MAX_CHUNK_BYTES`
+(32 MiB), and a chunk may exceed ``chunk_size`` by its last message."""
 
 
 def sim_time_ns(t: float) -> int:
@@ -153,8 +160,8 @@ class McapRecorder:
             raise RecorderError(
                 f"compression: {compression!r} is not one of {sorted(_COMPRESSIONS)}"
             )
-        if chunk_size <= 0:
-            raise RecorderError(f"chunk_size: {chunk_size} must be > 0 bytes")
+        if not 0 < chunk_size <= MAX_CHUNK_SIZE:
+            raise RecorderError(f"chunk_size: {chunk_size} must be in (0, {MAX_CHUNK_SIZE}] bytes")
         if flush_interval is not None and not flush_interval > 0:
             raise RecorderError(f"flush_interval: {flush_interval} must be > 0 s or None")
         self.path = Path(path)
@@ -189,7 +196,7 @@ class McapRecorder:
         self.odd_times = 0
         """Payloads whose time cannot be a log time (recorded at the latest sim time)."""
         self.rejected = 0
-        """Payloads not recorded (a key beyond MAX_CHANNELS)."""
+        """Payloads not recorded (a key beyond MAX_CHANNELS, a payload above MAX_PAYLOAD_BYTES)."""
         self.run = run
         self._keep: tuple[str, ...] = ()  # key suffixes whose decoded messages are kept (`keep_decoded`)
         self._kept: dict[str, list] | None = None
@@ -356,6 +363,12 @@ class McapRecorder:
         if publish_time_ns is None:
             publish_time_ns = time.time_ns()
         publish_time_ns = min(max(0, int(publish_time_ns)), MAX_LOG_TIME_NS)
+        if len(payload) > _bounds.MAX_PAYLOAD_BYTES:
+            self.rejected += 1
+            if self.rejected <= 10 or self.rejected % 1000 == 0:
+                log.warning("payload on %s not recorded: %d bytes, above MAX_PAYLOAD_BYTES = %d (%d rejected)",
+                            key[:200], len(payload), _bounds.MAX_PAYLOAD_BYTES, self.rejected)
+            return False
         cid = self._channels.get(key)
         if cid is None:
             if len(self._channels) >= MAX_CHANNELS:

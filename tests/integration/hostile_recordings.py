@@ -10,8 +10,13 @@ library's writer refuses most of these lies); the valid parts come from
 """
 from __future__ import annotations
 
+import os
+import resource
+import signal
 import struct
-import zlib
+import subprocess
+import sys
+import time
 from pathlib import Path
 from typing import Callable
 
@@ -19,6 +24,8 @@ import numpy as np
 
 MAGIC = bytes((137, 77, 67, 65, 80, 48, 13, 10))
 GIB = 1 << 30
+AS_LIMIT = 1 << 30      # RLIMIT_AS of a run: a guard for the machine, above the 512 MB bound measured
+WALL_LIMIT = 120.0      # s: a hang, on a 2-core machine under any load
 
 
 # ------------------------------------------------------------------ raw MCAP records
@@ -351,8 +358,76 @@ def write_corpus(d: Path) -> dict[str, Path]:
     return {name: build(d) for name, build in BUILDERS.items()}
 
 
-if __name__ == "__main__":  # python tests/integration/hostile_recordings.py DIR: write the corpus
-    import sys
+# ------------------------------------------------------------------ running a command
+def _limit() -> None:
+    resource.setrlimit(resource.RLIMIT_AS, (AS_LIMIT, AS_LIMIT))
 
-    for name, path in write_corpus(Path(sys.argv[1])).items():
-        print(f"{path.stat().st_size:>12}  {path}")
+
+class _Wait4Popen(subprocess.Popen):
+    """Popen whose wait records the child's peak RSS (os.wait4's ru_maxrss, KiB on Linux)
+    and its CPU time (user + system, s)."""
+
+    def _try_wait(self, wait_flags):
+        try:
+            pid, sts, ru = os.wait4(self.pid, wait_flags)
+        except ChildProcessError:
+            return self.pid, 0
+        if pid == self.pid:
+            self._rss = ru.ru_maxrss * 1024
+            self._cpu = ru.ru_utime + ru.ru_stime
+        return pid, sts
+
+
+def run_bounded(argv: list[str], cwd: Path) -> dict:
+    """Run ``python -m castsim ARGV`` under RLIMIT_AS `AS_LIMIT` (killed after `WALL_LIMIT`):
+    {rc, out, err, wall (s), rss (peak, bytes), cpu (user + system, s)}."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CASTSIM_")}
+    t0 = time.monotonic()
+    p = _Wait4Popen([sys.executable, "-m", "castsim", *argv], cwd=cwd, env=env, stdout=subprocess.PIPE,
+                    stderr=subprocess.PIPE, preexec_fn=_limit, start_new_session=True)
+    try:
+        out, err = p.communicate(timeout=WALL_LIMIT)
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        out, err = p.communicate()
+    wall = time.monotonic() - t0
+    return {"rc": p.returncode, "out": out.decode(errors="replace"), "err": err.decode(errors="replace"),
+            "wall": wall, "rss": getattr(p, "_rss", None), "cpu": getattr(p, "_cpu", None)}
+
+
+VIEW_ARGS = {
+    "inspect": lambda f, out: ["inspect", str(f)],
+    "plot": lambda f, out: ["plot", str(f), "-o", str(out / f"{f.stem}.png")],
+    "compare": lambda f, out: ["compare", str(f), str(f), "-o", str(out / f"{f.stem}-compare.png")],
+    "animate": lambda f, out: ["animate", str(f), "-o", str(out / f"{f.stem}.gif"), "-q", "--dpi", "20"],
+    "export-foxglove": lambda f, out: ["export-foxglove", str(f), str(out / f"{f.stem}-fox.mcap")],
+    "export-csv": lambda f, out: ["export-csv", str(f), str(out / f"{f.stem}-csv")],
+    "recover": lambda f, out: ["recover", str(f), str(out / f"{f.stem}-recovered.mcap")],
+}
+
+
+def measure(d: Path, commands: list[str]) -> None:
+    """Write the corpus into ``d`` and print, per command and file: exit code, CPU s,
+    peak RSS MB, wall s, the last stderr line (two runs at a time)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    corpus = write_corpus(d / "corpus")
+    out = d / "out"
+    out.mkdir(exist_ok=True)
+    jobs = [(c, f) for f in corpus.values() for c in commands]
+    with ThreadPoolExecutor(2) as ex:
+        for (c, f), r in zip(jobs, ex.map(lambda j: run_bounded(VIEW_ARGS[j[0]](j[1], out), d), jobs)):
+            last = (r["err"].strip().splitlines() or [""])[-1][:110]
+            print(f"{c:<16} {f.stem:<20} rc {r['rc']}  cpu {r['cpu']:5.2f} s  rss {r['rss'] / 2**20:5.0f} MB  "
+                  f"wall {r['wall']:5.1f} s  {last}", flush=True)
+
+
+if __name__ == "__main__":
+    # python tests/integration/hostile_recordings.py DIR [--measure [CMD,CMD...]]: write the
+    # corpus into DIR; with --measure run the commands on it and print their figures
+    if "--measure" in sys.argv:
+        rest = sys.argv[sys.argv.index("--measure") + 1:]
+        measure(Path(sys.argv[1]), rest[0].split(",") if rest else list(VIEW_ARGS))
+    else:
+        for name, path in write_corpus(Path(sys.argv[1])).items():
+            print(f"{path.stat().st_size:>12}  {path}")

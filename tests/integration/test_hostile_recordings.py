@@ -4,24 +4,20 @@ traceback, never the terminal's escape sequences.
 
 The corpus (`hostile_recordings.write_corpus`: compression bombs, a 500 000-node Shape,
 60 000 channels, 400 000 records, a nested scenario TOML, ragged shapes, t = 0 and
-t = 1e300, ANSI escapes in names, a 3 GiB sparse file) is written into a temporary folder
-per run. Each command runs as a real ``python -m castsim`` process (2 at a time) under
-RLIMIT_AS 1 GiB (so a regression cannot take the machine's memory); its peak RSS and CPU
-time, from ``os.wait4``, must stay below 512 MB and 10 s (CPU, not wall time: the bound
-holds on a loaded 2-core machine; wall time only guards against a hang). Not the full product of 17 files x 6 commands
-(~100 processes of 1-3 s): inspect on every file, every command on the files the issue
-names, and for the other files a rotation of the commands so that each command meets
-each kind of attack at least once.
+t = 1e300, ANSI escapes in names, a 3 GiB sparse file, shapes at and past the caps) is
+written into a temporary folder per run. Each command runs as a real ``python -m castsim``
+process (2 at a time) under RLIMIT_AS 1 GiB (so a regression cannot take the machine's
+memory); its peak RSS and CPU time, from ``os.wait4``, must stay below 512 MB and 10 s
+(CPU, not wall time: the bound holds on a loaded 2-core machine; wall time only guards
+against a hang). Not the full product of 20 files x 7 commands (~140 processes of 1-3 s):
+inspect on every file, every view on the files the issue names and the file at the caps,
+a rotation of the views over the other files, recover on the files past a cap.
+``python tests/integration/hostile_recordings.py DIR --measure`` prints the figures.
 """
 from __future__ import annotations
 
-import os
-import resource
 import shutil
-import signal
-import subprocess
 import sys
-import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -29,13 +25,12 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 import hostile_recordings  # noqa: E402
+from hostile_recordings import VIEW_ARGS, WALL_LIMIT, run_bounded  # noqa: E402
 
-pytestmark = pytest.mark.timeout(600)
+pytestmark = pytest.mark.timeout(900)
 
 RSS_LIMIT = 512 << 20   # the issue's bound
-AS_LIMIT = 1 << 30      # a guard for the machine, above the bound: a regression shows as RSS, not a crash
 CPU_LIMIT = 10.0        # s of CPU (user + system) of the process: the issue's 10 s, whatever the load
-WALL_LIMIT = 120.0      # s: a hang, on a 2-core machine under any load
 
 VIEWS = ("plot", "compare", "animate", "export-foxglove", "export-csv")
 CAPS = {  # file -> the cap its error must name (refused when the file is opened)
@@ -64,52 +59,9 @@ PAIRS = _pairs()
 
 
 def _argv(cmd: str, f: Path, out: Path) -> list[str]:
-    n = f.stem
-    return {
-        "inspect": ["inspect", str(f)],
-        "inspect-json": ["inspect", "--json", "--scenario", str(f)],
-        "plot": ["plot", str(f), "-o", str(out / f"{n}.png")],
-        "compare": ["compare", str(f), str(f), "-o", str(out / f"{n}-compare.png")],
-        "animate": ["animate", str(f), "-o", str(out / f"{n}.gif"), "-q", "--dpi", "20"],
-        "export-foxglove": ["export-foxglove", str(f), str(out / f"{n}-fox.mcap")],
-        "export-csv": ["export-csv", str(f), str(out / f"{n}-csv")],
-        "recover": ["recover", str(f), str(out / f"{n}-recovered.mcap")],
-    }[cmd]
-
-
-def _limit() -> None:
-    resource.setrlimit(resource.RLIMIT_AS, (AS_LIMIT, AS_LIMIT))
-
-
-class _Wait4Popen(subprocess.Popen):
-    """Popen whose wait records the child's peak RSS (os.wait4's ru_maxrss, KiB on Linux)
-    and its CPU time (user + system, s)."""
-
-    def _try_wait(self, wait_flags):
-        try:
-            pid, sts, ru = os.wait4(self.pid, wait_flags)
-        except ChildProcessError:
-            return self.pid, 0
-        if pid == self.pid:
-            self._rss = ru.ru_maxrss * 1024
-            self._cpu = ru.ru_utime + ru.ru_stime
-        return pid, sts
-
-
-def run_bounded(argv: list[str], cwd: Path) -> dict:
-    """Run ``python -m castsim ARGV``: exit code, stdout, stderr, wall s, peak RSS bytes."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith("CASTSIM_")}
-    t0 = time.monotonic()
-    p = _Wait4Popen([sys.executable, "-m", "castsim", *argv], cwd=cwd, env=env, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, preexec_fn=_limit, start_new_session=True)
-    try:
-        out, err = p.communicate(timeout=WALL_LIMIT)
-    except subprocess.TimeoutExpired:
-        os.killpg(p.pid, signal.SIGKILL)
-        out, err = p.communicate()
-    wall = time.monotonic() - t0
-    return {"rc": p.returncode, "out": out.decode(errors="replace"), "err": err.decode(errors="replace"),
-            "wall": wall, "rss": getattr(p, "_rss", None), "cpu": getattr(p, "_cpu", None)}
+    if cmd == "inspect-json":
+        return ["inspect", "--json", "--scenario", str(f)]
+    return VIEW_ARGS[cmd](f, out)
 
 
 @pytest.fixture(scope="module")

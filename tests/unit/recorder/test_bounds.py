@@ -95,3 +95,24 @@ def test_load_toml_refuses_deep_nesting_without_recursing():
 def test_printable_escapes_control_characters():
     assert bounds.printable("a\x1b[31mb\x07\r\u202ec\td\ne") == "a\\x1b[31mb\\x07\\x0d\\u202ec\td\ne"
     assert bounds.printable("x\ny", newlines=False) == "x\\ny"
+
+
+def test_the_recorder_writes_only_what_the_reader_reads(tmp_path):
+    """A payload above MAX_PAYLOAD_BYTES is not recorded (counted as rejected), a chunk
+    size above MAX_CHUNK_SIZE is refused: castsim never writes a file its reader refuses."""
+    from castsim.protocol import codec
+    from castsim.recorder.errors import RecorderError
+    from castsim.recorder.reader import Recording
+    from castsim.recorder.synthetic import one_of_each
+    from castsim.recorder.writer import MAX_CHUNK_SIZE, McapRecorder
+
+    with pytest.raises(RecorderError, match="chunk_size"):
+        McapRecorder(tmp_path / "x.mcap", chunk_size=MAX_CHUNK_SIZE + 1)
+    path = tmp_path / "big.mcap"
+    rec = McapRecorder(path, run="r", provenance=False)
+    rec.write("castsim/r/rod/blob", bytes(bounds.MAX_PAYLOAD_BYTES + 1))
+    rec.write("castsim/r/rod/tip", codec.encode(one_of_each()[8]))
+    rec.close()
+    assert rec.rejected == 1
+    got = Recording.open(path)
+    assert got.count("castsim/r/rod/tip") == 1 and "castsim/r/rod/blob" not in got.keys()
