@@ -115,12 +115,12 @@ def format_inspect(rec: Recording, scenario: bool = False) -> str:
     else:
         lines.append("time span: - (no messages)")
     lines.append(f"messages:  {rec.message_count}")
-    topics = {_one(k): (k, _one(t)) for k, t in rec.topics.items()}
-    w = max([len(k) for k in topics] + [3])
-    tw = max([len(t) for _, t in topics.values()] + [4])
+    topics = [(_one(k), k, _one(t)) for k, t in rec.topics.items()]  # (shown, key, type)
+    w = max([len(k) for k, _, _ in topics] + [3])
+    tw = max([len(t) for _, _, t in topics] + [4])
     lines.append("channels:")
     lines.append(f"  {'key':<{w}}  {'type':<{tw}}  {'count':>7}  undecodable")
-    for shown, (key, tag) in topics.items():
+    for shown, key, tag in topics:
         bad = rec.undecodable(key) if rec.channel_encoding(key) == "msgpack" else 0
         lines.append(f"  {shown:<{w}}  {tag:<{tw}}  {rec.count(key):>7}  {bad if bad else ''}")
     lines.append("metadata:")

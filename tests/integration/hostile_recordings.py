@@ -117,6 +117,9 @@ def _fake_recording(path: Path, *, scenario_toml: str | None = None, windows: in
     from castsim.recorder.synthetic import fake_cast
     from castsim.recorder.writer import McapRecorder
 
+    import logging
+
+    logging.getLogger("castsim.recorder").setLevel(logging.ERROR)  # its notes on the odd times we write
     rec = McapRecorder(path, run="cast", provenance=False)
     if scenario_toml is not None:
         rec.add_metadata("scenario", {"name": "hostile", "toml": scenario_toml})
