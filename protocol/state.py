@@ -10,10 +10,13 @@ its kind, and for arrays its shape (ints, or symbolic dims such as ``"n"`` that 
 equal the configured solver's value, or agree within the state). Arrays travel exactly
 as in every other message (`castsim.protocol.codec`: ``{"dtype": "<f8", "shape": [...],
 "data": <bin>}``, float64 little-endian, the length checked); integer arrays (e.g.
-LAPACK pivots) travel as float64 and must be whole numbers. Every number and array is
-finite; unknown and missing fields, a foreign schema name and more than
-`MAX_STATE_BYTES` are refused with a `ValidationError` naming the field (e.g.
-``"Restore.state.phi"``). Nothing here executes code from the bytes: msgpack yields
+counters) travel as float64 and must be whole numbers. Every number and array is
+finite, and within the field's ``minimum``/``maximum`` when it declares them (an
+integer a solver indexes or counts with is bounded so); unknown and missing fields, a
+foreign schema name and more than `MAX_STATE_BYTES` are refused with a
+`ValidationError` naming the field (e.g. ``"Restore.state.phi"``). A solver's state
+should not carry what it can recompute (factorizations, pivots): the FE rod's holds
+where its tangent was formed, not the LU. Nothing here executes code from the bytes: msgpack yields
 only plain data, and the fields become floats, ints, bools or fresh numpy arrays.
 """
 from __future__ import annotations
@@ -32,9 +35,12 @@ from castsim.protocol.codec import (
 from castsim.protocol.errors import ValidationError
 
 __all__ = ["StateField", "StateSchema", "pack_state", "unpack_state", "state_values", "state_time",
-           "MAX_STATE_BYTES", "STATE_VERSION"]
+           "MAX_STATE_BYTES", "STATE_VERSION", "MAX_MAGNITUDE", "bounded"]
 
 STATE_VERSION = 1
+#: A bound for a solver's physical numbers (SI units) the built-in solvers declare: their
+#: squares times any stiffness or mass (energies, forces) stay finite in float64.
+MAX_MAGNITUDE = 1e100
 _KINDS = ("float", "int", "bool", "array", "int_array")
 _INT_LIMIT = 2 ** 53  # whole numbers a float64 holds exactly
 
@@ -43,17 +49,44 @@ _INT_LIMIT = 2 ** 53  # whole numbers a float64 holds exactly
 class StateField:
     """One named entry of a state. kind: "float" | "int" | "bool" | "array" (float64) |
     "int_array" (whole numbers, loaded as int32). ``shape``: array dims, ints or symbolic
-    names. ``optional``: may be None (left out of the envelope)."""
+    names. ``optional``: may be None (left out of the envelope). ``minimum``/``maximum``:
+    inclusive bounds of a number or of every entry of an array (None: unbounded)."""
 
     kind: str
     shape: tuple[int | str, ...] = ()
     optional: bool = False
+    minimum: float | None = None
+    maximum: float | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in _KINDS:
             raise ValueError(f"StateField.kind must be one of {', '.join(_KINDS)}, got {self.kind!r}")
         if self.kind in ("array", "int_array") and not self.shape:
             raise ValueError("an array StateField needs a shape")
+        if (self.minimum is not None or self.maximum is not None) and self.kind == "bool":
+            raise ValueError("a bool StateField has no bounds")
+
+    def check_bounds(self, name: str, value: Any) -> None:
+        """Raise a ValidationError naming ``name`` if ``value`` (a number or an array)
+        is outside [minimum, maximum]."""
+        arr = np.asarray(value)
+        if not arr.size:
+            return
+        lo, hi = arr.min(), arr.max()
+        if (self.minimum is not None and lo < self.minimum) or (self.maximum is not None and hi > self.maximum):
+            rng = f"[{_fmt(self.minimum, '-inf')}, {_fmt(self.maximum, 'inf')}]"
+            bad = (lo if self.minimum is not None and lo < self.minimum else hi).item()
+            raise _bad(name, f"{bad!r} is out of range {rng}")
+
+
+def bounded(kind: str, shape: tuple[int | str, ...] = (), optional: bool = False,
+            limit: float = MAX_MAGNITUDE) -> StateField:
+    """A StateField whose value (every entry) is within ±limit."""
+    return StateField(kind, shape, optional, -limit, limit)
+
+
+def _fmt(bound: float | None, none: str) -> str:
+    return none if bound is None else repr(bound)
 
 
 @dataclass(frozen=True)
@@ -149,9 +182,11 @@ def pack_state(schema: StateSchema, state: Any, dims: Mapping[str, int] | None =
             arr = np.ascontiguousarray(arr, dtype="<f8")
             _bind(name, arr.shape, spec.shape, bound)
             _check_finite_array(name, arr)
+            spec.check_bounds(name, arr)
             out[fname] = {"dtype": ARRAY_DTYPE, "shape": list(arr.shape), "data": arr.tobytes()}
         else:
             out[fname] = _check_scalar(name, spec.kind, value)
+            spec.check_bounds(name, out[fname])
     data = msgpack.packb({"v": STATE_VERSION, "type": "state", "schema": schema.name, "fields": out},
                          use_bin_type=True)
     if len(data) > MAX_STATE_BYTES:
@@ -210,6 +245,7 @@ def unpack_state(data: Any, schema: StateSchema, dims: Mapping[str, int] | None 
                 if arr.size and (not np.array_equal(arr, np.round(arr)) or np.abs(arr).max() > 2 ** 31 - 1):
                     raise _bad(name, "entries must be whole numbers within int32")
                 arr = arr.astype(np.int32)
+            spec.check_bounds(name, arr)
             out[fname] = arr
         else:
             if spec.kind in ("float", "int") and type(value) not in (int, float):
@@ -217,6 +253,7 @@ def unpack_state(data: Any, schema: StateSchema, dims: Mapping[str, int] | None 
             if spec.kind == "bool" and type(value) is not bool:
                 raise _bad(name, f"expected bool, got {type(value).__name__}")
             out[fname] = _check_scalar(name, spec.kind, value)
+            spec.check_bounds(name, out[fname])
     return out
 
 
