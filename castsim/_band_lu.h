@@ -56,7 +56,19 @@ static int gb_factor(double *ab, int M, int *piv) {
     return info;
 }
 
-/* dgbtrs ('N') on gb_factor's factors: b (M,) overwritten by the solution. */
+/* -1 if every pivot is one gb_factor can make (j <= piv[j] <= min(j + GB_KL, M − 1)),
+ * else the first j that is not: gb_solve indexes b with them, so a kernel taking
+ * pivots from its caller checks them first. */
+static inline int gb_bad_pivot(const int *piv, int M) {
+    for (int j = 0; j < M; j++) {
+        int hi = j + GB_KL < M - 1 ? j + GB_KL : M - 1;
+        if (piv[j] < j || piv[j] > hi) return j;
+    }
+    return -1;
+}
+
+/* dgbtrs ('N') on gb_factor's factors: b (M,) overwritten by the solution; piv as
+ * gb_factor makes them (gb_bad_pivot). */
 static void gb_solve(const double *ab, int M, const int *piv, double *b) {
     const int kd = GB_KU + GB_KL, ld = GB_LD;
     for (int j = 0; j < M - 1; j++) {

@@ -28,16 +28,16 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from castsim.protocol.messages import Configure, Message, Shape, Step, TipKinematics
-from castsim.protocol.state import StateField, StateSchema
+from castsim.protocol.state import MAX_MAGNITUDE, StateField, StateSchema, bounded
 from castsim.services.adapter import AdapterError, SolverAdapter, section_choice, section_number
 from castsim.services.rigid_rod.adapter import check_model, drive_from_common, shape_due
 from castsim.services.scenario import MAX_ROD_ELEMENTS, MAX_SECTIONS, MAX_SUBSTEPS
 from castsim.services.rod_fe.solver import (
     Beam, GeneralizedAlpha, Newmark, RodDynamics, RodError, RodState, TipLoad, TubeSection,
 )
-from castsim.services.rod_fe.solver.dynamics import BOOKS, BRAKING_REFERENCES
+from castsim.services.rod_fe.solver.dynamics import BOOKS, BRAKING_REFERENCES, TANGENT_MAX_AGE
 from castsim.services.rod_fe.solver.energy import RodEnergy
-from castsim.services.rod_fe.solver.element import BAND_ROWS
+from castsim.services.rod_fe.solver.errors import RodParameterError
 
 _T_TOL = 1e-9  # s
 SECTION_FIELDS = ("length", "od_bottom", "id_bottom", "od_top", "id_top", "E")
@@ -46,20 +46,28 @@ ROD_FIELDS = ("n_elements", "dt", "integrator", "density", "poisson", "shear_fac
 # the scenario's documented ranges, enforced again here: a Configure comes from the network
 MAX_ELEMENTS, MAX_SUB_STEPS = MAX_ROD_ELEMENTS, MAX_SUBSTEPS
 
-#: The exported state: `RodState` flattened (N = 3 (n_elements + 1) DOFs, free = N − 3);
-#: the factorized tangent the next step reuses (lu, piv, eta, age, h, J, solves) is part
-#: of it so that a restored rod continues bit-identically; absent when there is none.
-STATE_SCHEMA = StateSchema("castsim.rod_fe/1", {
-    "t": StateField("float"), "q": StateField("array", ("N",)), "v": StateField("array", ("N",)),
-    "a": StateField("array", ("N",)), "aux": StateField("array", ("N",)), "steps": StateField("int"),
-    "lu": StateField("array", (BAND_ROWS, "free"), optional=True),
-    "piv": StateField("int_array", ("free",), optional=True),
-    "eta": StateField("float", optional=True), "age": StateField("int", optional=True),
-    "h": StateField("float", optional=True), "J": StateField("array", (2, 2), optional=True),
-    "solves": StateField("int", optional=True),
-    "books": StateField("array", (BOOKS,), optional=True),  # the energy books (`RodState.books`)
+#: The exported state: `RodState` flattened (N = 3 (n_elements + 1) DOFs). The tangent
+#: the next step reuses travels as where it was formed (tan_q, tan_om, eta, age, h, J,
+#: solves: `RodState.tangent`), absent when there is none; the importer factors it again
+#: (the same bits), so no LU or pivots cross the wire. Version 1 carried lu and piv.
+STATE_SCHEMA = StateSchema("castsim.rod_fe/2", {
+    "t": StateField("float"), "q": bounded("array", ("N",)), "v": bounded("array", ("N",)),
+    "a": bounded("array", ("N",)), "aux": bounded("array", ("N",)),
+    "steps": StateField("int", minimum=0),
+    "tan_q": bounded("array", ("N",), optional=True), "tan_om": bounded("float", optional=True),
+    "eta": bounded("float", optional=True),
+    "age": StateField("int", optional=True, minimum=0, maximum=TANGENT_MAX_AGE),
+    "h": StateField("float", optional=True, minimum=0.0, maximum=MAX_MAGNITUDE),  # s; > 0: RodDynamics
+    "J": bounded("array", (2, 2), optional=True),
+    "solves": StateField("int", optional=True, minimum=0),  # at most the rod's max_iter (RodDynamics)
+    "books": bounded("array", (BOOKS,), optional=True),  # the energy books (`RodState.books`)
 })
-_TANGENT = ("lu", "piv", "eta", "age", "h", "J", "solves")
+_TANGENT = ("tan_q", "tan_om", "eta", "age", "h", "J", "solves")
+_FACTORS_KEPT = 8  # recent save_states whose tangent factors are kept (>= the checkpoints kept)
+#: `RodParameterError.field` of `RodDynamics.restore` -> the exported field
+_STATE_FIELD = {"RodState.tangent": "tan_q", "RodState.tangent.q_tan": "tan_q", "RodState.tangent.om": "tan_om",
+                **{f"RodState.tangent.{k}": k for k in ("eta", "age", "h", "J", "solves")},
+                **{f"RodState.{k}": k for k in ("t", "q", "v", "a", "aux", "steps", "books")}}
 
 
 def _vec(msg: Step, name: str) -> np.ndarray:
@@ -116,6 +124,7 @@ class RodFEAdapter(SolverAdapter):
         self.newton_iterations = 0
         self._window_residual: dict[int, float] = {}  # window -> its books' residual (J)
         self._books_end: RodEnergy | None = None  # the books after the last step (None after a restore)
+        self._factors: list[tuple[np.ndarray, tuple | None]] = []  # (tan_q, factors) of recent save_state
 
     def configure(self, msg: Configure) -> Mapping[str, Any]:
         s = msg.section
@@ -234,19 +243,36 @@ class RodFEAdapter(SolverAdapter):
         out: dict[str, Any] = {"t": st.t, "q": st.q, "v": st.v, "a": st.a, "aux": st.aux, "steps": st.steps}
         if st.tangent is not None:
             out.update(zip(_TANGENT, st.tangent))
+            # an in-process restore of this very state skips the factorization: its factors
+            # are found by the identity of its (read-only, held) tan_q; an import never is
+            self._factors.append((st.tangent[0], st.factors))
+            del self._factors[:-_FACTORS_KEPT]
         if st.books is not None:
             out["books"] = st.books
         return out
 
     def load_state(self, state: Mapping[str, Any]) -> None:
         dyn = self._need()
+        needed = [k for k in _TANGENT if k != "J"]
+        given = [k for k in needed if state.get(k) is not None]
+        if given and len(given) < len(needed) or not given and state.get("J") is not None:
+            missing = next(k for k in needed if state.get(k) is None)
+            raise AdapterError(f"Restore.state.{missing}: the tangent needs tan_q, tan_om, eta, age, h and "
+                               "solves together (and J only with them)", field=f"Restore.state.{missing}",
+                               code="validation")
+        tangent = tuple(state.get(k) for k in _TANGENT) if given else None
+        factors = None if tangent is None else next(
+            (f for q_tan, f in self._factors if q_tan is tangent[0]), None)
+        try:
+            dyn.restore(RodState(state["t"], state["q"], state["v"], state["a"], state["aux"],
+                                 state["steps"], tangent, state.get("books"), factors))
+        except RodParameterError as e:
+            name = _STATE_FIELD.get(e.field)
+            if name is None:
+                raise
+            raise AdapterError(f"Restore.state.{name}: {e}", field=f"Restore.state.{name}",
+                               code="validation") from None
         self._books_end = None
-        tangent = None if state.get("lu") is None else tuple(state.get(k) for k in _TANGENT)
-        if tangent is not None and any(state.get(k) is None for k in _TANGENT if k != "J"):
-            raise AdapterError("Restore.state: the tangent needs lu, piv, eta, age, h and solves together",
-                               field="Restore.state.lu", code="validation")
-        dyn.restore(RodState(state["t"], state["q"], state["v"], state["a"], state["aux"],
-                             state["steps"], tangent, state.get("books")))
 
     def state_dims(self) -> Mapping[str, int]:
         return {} if self.dyn is None else {"N": self.dyn.model.N, "free": self.dyn.model.N - 3}

@@ -7,7 +7,7 @@ Shown over the wire: every Checkpoint Ack's ``info["kept"]`` stays within the bo
 a Restore of an old window gets ErrorReply code "state" naming that window, while the
 latest windows and the exported one still restore. Shown in the process: its resident
 memory (VmRSS) after 300 checkpoints is within a few checkpoints' worth of what it was
-after 50 (an unbounded store would add ~250 states of ~0.5 MB each).
+after 50 (an unbounded store would add ~250 states of ~0.12 MB each).
 """
 from __future__ import annotations
 
@@ -24,8 +24,8 @@ from castsim.services.scenario import load_scenario
 N_WINDOWS = 300
 EARLY = 50  # RSS is compared between EARLY and N_WINDOWS checkpoints
 EXPORTED = 20  # exported before EARLY: both measurements hold the same number of states
-N_ELEMENTS = 1000  # ~0.5 MB of state per checkpoint (q, v, a, aux and the factorized tangent)
-RSS_BOUND = 20  # checkpoints' worth of growth allowed (allocator and transport noise)
+N_ELEMENTS = 1000  # ~0.12 MB of state per checkpoint (q, v, a, aux and where the tangent was formed)
+RSS_BOUND = 50  # checkpoints' worth of growth allowed (allocator and transport noise; a leak adds 250)
 
 
 def _rss_bytes(pid: int) -> int:
@@ -60,7 +60,7 @@ def test_a_participant_keeps_only_the_checkpoints_the_orchestrator_can_restore(c
         if k + 1 in (EARLY, N_WINDOWS):
             rss[k + 1] = _rss_bytes(svc.pid)
     assert kept == [EXPORTED, N_WINDOWS - 2, N_WINDOWS - 1]
-    assert state_bytes > 400_000, state_bytes  # large enough for a leak to show in RSS
+    assert state_bytes > 100_000, state_bytes  # large enough for a leak to show in RSS
 
     # old checkpoints are gone: a Restore of one is refused naming its window, state unchanged
     for old in (0, EXPORTED - 1, EXPORTED + 1, EARLY, N_WINDOWS // 2, N_WINDOWS - 3):

@@ -20,6 +20,7 @@
 
 #define DIAG 10
 #define BAND_ROWS GB_LD /* 16 */
+#define MAX_ELEMENTS (1 << 24)
 
 typedef struct {
     int n, N;
@@ -42,8 +43,8 @@ static PyObject *new_beam(PyObject *self, PyObject *args) {
     PyObject *o[9];
     if (!PyArg_ParseTuple(args, "iOOOOOOOOO", &n, &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6], &o[7], &o[8]))
         return NULL;
-    if (n < 1) {
-        PyErr_SetString(PyExc_ValueError, "n must be >= 1");
+    if (n < 1 || n > MAX_ELEMENTS) { /* 3 (n + 1) DOFs and 16 N band entries stay ints */
+        PyErr_Format(PyExc_ValueError, "n must be in [1, %d], got %d", MAX_ELEMENTS, n);
         return NULL;
     }
     static const char *names[9] = {"phi0", "dX", "iL0", "EA", "GA", "EI_L0", "L0", "EA_L0", "GA_L0"};
@@ -214,16 +215,74 @@ static double maxabs(const double *x, int n) {
     return m;
 }
 
+/* The effective tangent K + (ca + η cv) M − ηΩ MG − ca J (tip block) at kin, its free
+ * block factored into lu (M, 16) and piv (M,); K (16, N) is scratch. gb_factor's info
+ * (0: regular). The one code newton and factor both run: a tangent recomputed from
+ * where it was formed is the same bits. */
+static int tangent_factor(const beam_t *bm, const double *kin, const double *mass, const double *MG, double ca,
+                          double cv, double eta, double Om, const double *J, double *K, double *lu, int *piv) {
+    const int N = bm->N, M = N - 3;
+    beam_tangent(bm, kin, K);
+    double cm = ca + eta * cv;
+    for (size_t i = 0; i < (size_t)BAND_ROWS * N; i++) K[i] += cm * mass[i];
+    if (eta != 0.0 && Om != 0.0) {
+        double c = eta * Om;
+        for (size_t i = 0; i < (size_t)BAND_ROWS * N; i++) K[i] -= c * MG[i];
+    }
+    if (J)
+        for (int i = 0; i < 2; i++)
+            for (int j = 0; j < 2; j++) K[(size_t)(DIAG + i - j) * N + N - 3 + j] -= ca * J[2 * i + j];
+    for (int j = 0; j < M; j++)
+        for (int rr = 0; rr < BAND_ROWS; rr++) lu[(size_t)j * BAND_ROWS + rr] = K[(size_t)rr * N + 3 + j];
+    return gb_factor(lu, M, piv);
+}
+
+/* factor(cap, q (N,), mass (16, N), MG (16, N), sc (5,) = (ca, cv, eta, Om, has_J), J (4,),
+ * lu (M, 16), piv (M,) int32) -> info: the tangent newton forms at q, factored (a
+ * restored RodState's tangent, recomputed from where it was formed). */
+static PyObject *py_factor(PyObject *self, PyObject *args) {
+    PyObject *cap, *o[7];
+    if (!PyArg_ParseTuple(args, "OOOOOOOO", &cap, &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6])) return NULL;
+    beam_t *bm = get_beam(cap);
+    if (!bm) return NULL;
+    const int n = bm->n, N = bm->N, M = N - 3;
+    static const char *names[7] = {"q", "mass", "MG", "sc", "J", "lu", "piv"};
+    Py_ssize_t lens[7] = {N, BAND_ROWS * N, BAND_ROWS * N, 5, 4, BAND_ROWS * M, M};
+    Py_buffer b[7];
+    int got = 0;
+    PyObject *ret = NULL;
+    double *work = NULL;
+    for (; got < 7; got++) {
+        int r = got == 6 ? get_ibuf(o[got], &b[got], lens[got], 1, names[got])
+                         : get_buf(o[got], &b[got], lens[got], got == 5, names[got]);
+        if (r < 0) goto done;
+    }
+    work = (double *)malloc(((size_t)7 * n + (size_t)BAND_ROWS * N) * sizeof(double));
+    if (!work) { PyErr_NoMemory(); goto done; }
+    const double *sc = (const double *)b[3].buf;
+    beam_kin(bm, (const double *)b[0].buf, work);
+    int info = tangent_factor(bm, work, (const double *)b[1].buf, (const double *)b[2].buf, sc[0], sc[1], sc[2],
+                              sc[3], sc[4] != 0.0 ? (const double *)b[4].buf : NULL, work + 7 * n,
+                              (double *)b[5].buf, (int *)b[6].buf);
+    ret = PyLong_FromLong(info);
+done:
+    free(work);
+    for (int i = 0; i < got; i++) PyBuffer_Release(&b[i]);
+    return ret;
+}
+
 /* newton(cap, P (4, N), mass (16, N), MG (16, N), f_grav (N,), Mc0 (N,), sc (14,), J (4,),
- *        f_base (2,), lu_old (M, 16) | None, piv_old (M,) int32 | None, lu_new, piv_new, hist)
- * -> (ok, it, r_norm, solves, n_hist, reformed): RodDynamics._step's Newton loop (its
- * residual, effective tangent, band LU and solves, line search, tangent reuse), M = N − 3.
- * P's rows q, v, a are updated in place. sc = (ca, cv, eta, Om, tol, grav_ref, force_floor,
- * dq_tol, max_iter, max_backtracks, tangent_ratio, has_f_base, has_J, -). */
+ *        f_base (2,), lu_old (M, 16) | None, piv_old (M,) int32 | None, lu_new, piv_new, hist,
+ *        q_tan (N,)) -> (ok, it, r_norm, solves, n_hist, reformed): RodDynamics._step's
+ * Newton loop (its residual, effective tangent, band LU and solves, line search, tangent
+ * reuse), M = N − 3. P's rows q, v, a are updated in place; q_tan gets the iterate a
+ * re-formed tangent was formed at. sc = (ca, cv, eta, Om, tol, grav_ref, force_floor,
+ * dq_tol, max_iter, max_backtracks, tangent_ratio, has_f_base, has_J, -). piv_old must be
+ * pivots gb_factor could have made and max_iter fit hist: a ValueError otherwise. */
 static PyObject *py_newton(PyObject *self, PyObject *args) {
-    PyObject *cap, *o[13];
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOO", &cap, &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6], &o[7],
-                          &o[8], &o[9], &o[10], &o[11], &o[12]))
+    PyObject *cap, *o[14];
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOO", &cap, &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6], &o[7],
+                          &o[8], &o[9], &o[10], &o[11], &o[12], &o[13]))
         return NULL;
     beam_t *bm = get_beam(cap);
     if (!bm) return NULL;
@@ -233,10 +292,10 @@ static PyObject *py_newton(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "lu_old and piv_old: both or neither");
         return NULL;
     }
-    Py_buffer b[13];
-    int held[13] = {0};
-    static const char *names[13] = {"P", "mass", "MG", "f_grav", "Mc0", "sc", "J", "f_base", "lu_old", "piv_old",
-                                    "lu_new", "piv_new", "hist"};
+    Py_buffer b[14];
+    int held[14] = {0};
+    static const char *names[14] = {"P", "mass", "MG", "f_grav", "Mc0", "sc", "J", "f_base", "lu_old", "piv_old",
+                                    "lu_new", "piv_new", "hist", "q_tan"};
     Py_ssize_t hist_len = 0;
     {
         Py_buffer hb;
@@ -244,11 +303,11 @@ static PyObject *py_newton(PyObject *self, PyObject *args) {
         hist_len = hb.len / 8;
         PyBuffer_Release(&hb);
     }
-    Py_ssize_t lens[13] = {4 * N, BAND_ROWS * N, BAND_ROWS * N, N, N, 14, 4, 2, BAND_ROWS * M, M, BAND_ROWS * M, M,
-                           hist_len};
+    Py_ssize_t lens[14] = {4 * N, BAND_ROWS * N, BAND_ROWS * N, N, N, 14, 4, 2, BAND_ROWS * M, M, BAND_ROWS * M, M,
+                           hist_len, N};
     PyObject *ret = NULL;
     double *work = NULL;
-    for (int i = 0; i < 13; i++) {
+    for (int i = 0; i < 14; i++) {
         if ((i == 8 || i == 9) && !have_old) continue;
         int wr = i == 0 || i >= 10;
         int r = (i == 9 || i == 11) ? get_ibuf(o[i], &b[i], lens[i], wr, names[i])
@@ -259,10 +318,24 @@ static PyObject *py_newton(PyObject *self, PyObject *args) {
     const double *sc = (const double *)b[5].buf;
     const double ca = sc[0], cv = sc[1], eta = sc[2], Om = sc[3], tol = sc[4], grav_ref = sc[5];
     const double force_floor = sc[6], dq_tol = sc[7], ratio = sc[10];
-    const int max_iter = (int)sc[8], max_bt = (int)sc[9], has_fb = sc[11] != 0.0, has_J = sc[12] != 0.0;
-    if (hist_len < max_iter + 2) {
-        PyErr_SetString(PyExc_ValueError, "hist must hold max_iter + 2 values");
+    /* the counts become ints and bound hist's writes: in range first (NaN fails too) */
+    if (!(sc[8] >= 0.0 && sc[8] <= (double)hist_len - 2.0)) {
+        PyErr_SetString(PyExc_ValueError, "hist must hold max_iter + 2 values (sc[8] = max_iter >= 0)");
         goto done;
+    }
+    if (!(sc[9] >= 0.0 && sc[9] <= 1e6)) {
+        PyErr_SetString(PyExc_ValueError, "sc[9] = max_backtracks must be in [0, 1e6]");
+        goto done;
+    }
+    const int max_iter = (int)sc[8], max_bt = (int)sc[9], has_fb = sc[11] != 0.0, has_J = sc[12] != 0.0;
+    if (have_old) {
+        const int *pv = (const int *)b[9].buf;
+        int bad = gb_bad_pivot(pv, M);
+        if (bad >= 0) {
+            PyErr_Format(PyExc_ValueError, "piv_old[%d] = %d is not a pivot of row %d (must be in [%d, %d])", bad,
+                         pv[bad], bad, bad, bad + KL < M - 1 ? bad + KL : M - 1);
+            goto done;
+        }
     }
     double *P = (double *)b[0].buf, *q = P, *v = P + N, *a = P + 2 * N;
     const double *mass = (const double *)b[1].buf, *MG = (const double *)b[2].buf;
@@ -272,6 +345,7 @@ static PyObject *py_newton(PyObject *self, PyObject *args) {
     const int *piv = have_old ? (const int *)b[9].buf : NULL;
     double *lu_new = (double *)b[10].buf, *hist = (double *)b[12].buf;
     int *piv_new = (int *)b[11].buf;
+    double *q_tan = (double *)b[13].buf;
     work = (double *)malloc(((size_t)7 * n + 3 * (size_t)N + (size_t)BAND_ROWS * N) * sizeof(double));
     if (!work) { PyErr_NoMemory(); goto done; }
     double *kin = work, *r = kin + 7 * n, *dq = r + N, *inert = dq + N, *K = inert + N;
@@ -334,20 +408,11 @@ static PyObject *py_newton(PyObject *self, PyObject *args) {
         if (!isfinite(r_norm) || it == max_iter) break;
         if (r_norm <= thresh) { ok = 1; break; }
         if (!have_cache || (r_norm > ratio * r_prev && !fresh)) {
-            /* effective tangent K + (ca + η cv) M − ηΩ MG − ca J (tip block), factored */
-            beam_tangent(bm, kin, K);
-            double cm = ca + eta * cv;
-            for (size_t i = 0; i < (size_t)BAND_ROWS * N; i++) K[i] += cm * mass[i];
-            if (eta != 0.0 && Om != 0.0) {
-                double c = eta * Om;
-                for (size_t i = 0; i < (size_t)BAND_ROWS * N; i++) K[i] -= c * MG[i];
+            memcpy(q_tan, q, N * sizeof(double)); /* where it was formed: RodState.tangent */
+            if (tangent_factor(bm, kin, mass, MG, ca, cv, eta, Om, has_J ? J : NULL, K, lu_new, piv_new) != 0) {
+                r_norm = INFINITY;
+                break;
             }
-            if (has_J)
-                for (int i = 0; i < 2; i++)
-                    for (int j = 0; j < 2; j++) K[(size_t)(DIAG + i - j) * N + N - 3 + j] -= ca * J[2 * i + j];
-            for (int j = 0; j < M; j++)
-                for (int rr = 0; rr < BAND_ROWS; rr++) lu_new[(size_t)j * BAND_ROWS + rr] = K[(size_t)rr * N + 3 + j];
-            if (gb_factor(lu_new, M, piv_new) != 0) { r_norm = INFINITY; break; }
             lu = lu_new;
             piv = piv_new;
             have_cache = 1;
@@ -375,7 +440,7 @@ static PyObject *py_newton(PyObject *self, PyObject *args) {
     ret = Py_BuildValue("iidiii", ok, it, r_norm, solves, nh, reformed);
 done:
     free(work);
-    for (int i = 0; i < 13; i++)
+    for (int i = 0; i < 14; i++)
         if (held[i]) PyBuffer_Release(&b[i]);
     return ret;
 }
@@ -439,6 +504,7 @@ static PyMethodDef methods[] = {
     {"force", py_force, METH_VARARGS, "BeamModel._force into an (N,) array."},
     {"tangent", py_tangent, METH_VARARGS, "BeamModel._tangent into a (16, N) band array."},
     {"csr_matvec_add", py_csr_matvec_add, METH_VARARGS, "y += B x, B in CSR form (scipy's order)."},
+    {"factor", py_factor, METH_VARARGS, "The effective tangent newton forms at q, factored: info."},
     {"newton", py_newton, METH_VARARGS, "RodDynamics._step's Newton loop: (ok, it, r_norm, solves, n_hist, reformed)."},
     {NULL, NULL, 0, NULL},
 };

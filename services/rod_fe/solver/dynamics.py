@@ -62,6 +62,9 @@ TANGENT_RATIO = 0.1
 BRAKING_REFERENCES = ("relative", "absolute")
 #: Length of `RodState.books`.
 BOOKS = 7
+#: Largest magnitude of a restored state's entries (SI units): its squares times the
+#: rod's stiffnesses and masses (the energies, the butt reaction) stay finite.
+MAX_STATE_MAGNITUDE = 1e100
 _ZERO2 = np.zeros(2)
 _ZERO2.flags.writeable = False
 #: Halvings of a Newton correction that increased the residual (a backtracking line search).
@@ -165,6 +168,15 @@ class TipLoad:
         return f
 
 
+def _state_array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
+    """A restored state's array: a float copy of ``shape``, finite, within MAX_STATE_MAGNITUDE."""
+    a = np.array(value, dtype=float)
+    if a.shape != shape or not np.all(np.abs(a) <= MAX_STATE_MAGNITUDE):
+        raise RodParameterError(name, f"an array of shape {a.shape}",
+                                f"finite, of shape {shape}, entries within ±{MAX_STATE_MAGNITUDE:g}")
+    return a
+
+
 def _frozen_copy(a: np.ndarray) -> np.ndarray:
     c = np.array(a, dtype=float, copy=True)
     c.flags.writeable = False
@@ -177,8 +189,12 @@ class RodState:
 
     t (s); q, v, a (N,): DOFs, their rates and true accelerations; aux (N,): the
     generalized-α auxiliary acceleration (= a for Newmark; not meaningful on the
-    prescribed butt DOFs); steps: steps taken so far; tangent: the factorized effective
-    tangent the next step would reuse (part of the state so a restore replays exactly).
+    prescribed butt DOFs); steps: steps taken so far; tangent: where the effective
+    tangent the next step would reuse was formed, ``(q_tan (N,), Ω (rad/s), η (1/s), age
+    (steps), h (s), J (2, 2) | None, solves of the last step)``: `restore` factors it
+    again from that (the same bits), so the state holds no factorization or pivots.
+    factors: that tangent's (lu (16, N − 3), piv (N − 3,)) as `checkpoint` made it, only
+    to spare the factorization on a restore in the same process (checked; never exported).
     """
 
     t: float
@@ -187,10 +203,11 @@ class RodState:
     a: np.ndarray
     aux: np.ndarray
     steps: int = 0
-    tangent: tuple | None = None  # cached factorization (lu, piv, η, age, h, J, last step's solves)
+    tangent: tuple | None = None  # (q_tan, Ω, η, age, h, J, last step's solves): see above
     #: energy books (7,): W_butt, W_frame, W_damp, W_line (J; see `RodEnergy`), e0 (J), the
     #: tip load (2,) N the last step enforced; None: start the books afresh at restore
     books: np.ndarray | None = None
+    factors: tuple | None = field(default=None, repr=False)
 
 
 @dataclass(frozen=True, eq=False)
@@ -450,38 +467,118 @@ class RodDynamics:
 
     def checkpoint(self) -> RodState:
         """A copy of the full state (read-only arrays)."""
-        tan = None
+        tan = factors = None
         if self._lu is not None:
-            lu, piv, eta, age, h, J, last = self._lu
-            tan = (_frozen_copy(lu), piv.copy(), eta, age, h, None if J is None else J.copy(), last)
+            lu, piv, eta, age, h, J, last, q_tan, om = self._lu
+            tan = (_frozen_copy(q_tan), om, eta, age, h, None if J is None else _frozen_copy(J), last)
+            factors = (_frozen_copy(lu), piv.copy())
         return RodState(self._t, _frozen_copy(self._q), _frozen_copy(self._v), _frozen_copy(self._a),
-                        _frozen_copy(self._aux), self._steps, tan, _frozen_copy(self._books))
+                        _frozen_copy(self._aux), self._steps, tan, _frozen_copy(self._books), factors)
 
     def restore(self, state: RodState) -> None:
-        """Return to ``state`` exactly (bit-identical continuation)."""
+        """Return to ``state`` exactly (bit-identical continuation). Every entry is
+        checked (RodParameterError naming ``RodState.<field>`` or ``RodState.tangent.<entry>``)
+        before anything changes; the tangent is factored again unless ``state.factors``
+        holds a valid factorization of it."""
         N = self.model.N
-        for name in ("q", "v", "a", "aux"):
-            arr = getattr(state, name)
-            if np.shape(arr) != (N,):
-                raise RodParameterError(f"RodState.{name}", f"shape {np.shape(arr)}", f"shape ({N},)")
-        self._t = float(state.t)
-        self._set_state(np.array([state.q, state.v, state.a, state.aux], dtype=float))
-        self._steps = int(state.steps)
-        tan = state.tangent
-        if tan is not None and np.shape(tan[0]) == (BAND_ROWS, N - 3):
-            lu, piv, eta, age, h, J, last = tan
-            self._lu = [np.array(lu, order="F"), np.array(piv), eta, age, h, None if J is None else np.array(J), last]
+        rows = [_state_array(f"RodState.{name}", getattr(state, name), (N,)) for name in ("q", "v", "a", "aux")]
+        t = _num("RodState.t", state.t)
+        steps = state.steps
+        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or not 0 <= steps <= 2 ** 53:
+            raise RodParameterError("RodState.steps", steps, "an integer in [0, 2**53]")
+        lu = self._restored_tangent(state.tangent, state.factors)
+        books = None if state.books is None else _state_array("RodState.books", state.books, (BOOKS,))
+        before = (self._t, self._S, self._steps, self._lu, self._books, self._prev)
+        self._t = t
+        self._set_state(np.array(rows))
+        self._steps = int(steps)
+        self._lu = lu
+        try:
+            if books is None:
+                self._start_books()
+            else:
+                self._books = books
+                self._refresh_prev()
+            if not all(math.isfinite(e) for e in self.energies()):
+                raise ValueError("its energies are not finite")
+        except (ValueError, ArithmeticError) as e:  # all at once: the solver is as it was
+            self._t, S, self._steps, self._lu, self._books, self._prev = before
+            self._set_state(S)
+            raise RodParameterError("RodState", f"a state ({e})", "one the rod can step from") from None
+
+    def _restored_tangent(self, tan: tuple | None, factors: tuple | None) -> list | None:
+        """`RodState.tangent` checked, as `_step`'s cache (its factorization: ``factors``
+        if they are one of this shape, else made again from where it was formed)."""
+        if tan is None:
+            return None
+        N = self.model.N
+        if not isinstance(tan, tuple) or len(tan) != 7:
+            raise RodParameterError("RodState.tangent", type(tan).__name__,
+                                    "None or (q_tan, om, eta, age, h, J, solves)")
+        q_tan, om, eta, age, h, J, last = tan
+        where = "RodState.tangent"
+        q_tan = _state_array(f"{where}.q_tan", q_tan, (N,))
+        om, eta = _num(f"{where}.om", om), _num(f"{where}.eta", eta)
+        h = _num(f"{where}.h", h, 0.0, strict=True)
+        for name, v, hi in (("age", age, TANGENT_MAX_AGE), ("solves", last, self.max_iter)):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 0 <= v <= hi:
+                raise RodParameterError(f"{where}.{name}", v, f"an integer in [0, {hi}]")
+        if J is not None:
+            J = _state_array(f"{where}.J", J, (2, 2))
+        lu = piv = None
+        if factors is not None and len(factors) == 2:
+            lu, piv = (np.array(x) for x in factors)
+            M = N - 3
+            ok = (lu.shape == (BAND_ROWS, M) and lu.dtype == np.float64 and piv.shape == (M,)
+                  and np.issubdtype(piv.dtype, np.integer) and np.all(np.isfinite(lu))
+                  and np.array_equal(np.clip(piv, np.arange(M), np.minimum(np.arange(M) + KL, M - 1)), piv))
+            if not ok:
+                lu = piv = None
+        if lu is None:
+            lu, piv = self._factor_tangent(q_tan, om, eta, h, J)
         else:
-            self._lu = None
-        books = state.books
-        if books is None:
-            self._start_books()
+            lu = np.array(lu, order="F")
+        return [lu, piv, eta, int(age), h, J, int(last), q_tan, om]
+
+    def _newton_coefs(self, h: float) -> tuple[float, float, float]:
+        """(c_q, c_v, c_a) of a step of h (s): d aux/dq, d v/dq, d q̈/dq."""
+        am, af, beta, gamma = self._coef
+        cq = 1.0 / (beta * (h * h))
+        cv = gamma / (beta * h)
+        return cq, cv, (1.0 - am) / (1.0 - af) * cq
+
+    def _factor_tangent(self, q_tan, om: float, eta: float, h: float, J) -> tuple[np.ndarray, np.ndarray]:
+        """The effective tangent `_step` forms at q_tan for a step of h, factored:
+        (lu (16, N − 3), piv (N − 3,) int32, 0-based), the same bits as `_step`'s."""
+        m = self.model
+        N = m.N
+        where = "RodState.tangent"
+        try:
+            _, cv, ca = self._newton_coefs(h)
+        except ZeroDivisionError:
+            raise RodParameterError(f"{where}.h", h, "a step (s) whose 1/h² is finite") from None
+        # each scalar's term of the tangent finite, or that entry is named
+        for name, value, term in (("h", h, ca * cv), ("eta", eta, ca + eta * cv), ("om", om, eta * om),
+                                  ("J", J, 0.0 if J is None else ca * float(np.abs(J).max()))):
+            if not math.isfinite(term):
+                raise RodParameterError(f"{where}.{name}", value, "a value whose term of the tangent is finite")
+        if m._kc is not None:
+            lu = np.empty((N - 3, BAND_ROWS))
+            piv = np.empty(N - 3, dtype=np.int32)
+            Jv = np.zeros(4) if J is None else np.ascontiguousarray(J, dtype=float).ravel()
+            info = m._cmod.factor(m._kc, np.ascontiguousarray(q_tan, dtype=float), self._mass_band, self._MG_band,
+                                  np.array([ca, cv, eta, om, J is not None], dtype=float), Jv, lu, piv)
+            lu = lu.T
         else:
-            books = np.array(books, dtype=float)
-            if books.shape != (BOOKS,) or not np.all(np.isfinite(books)):
-                raise RodParameterError("RodState.books", f"shape {books.shape}", f"finite, shape ({BOOKS},)")
-            self._books = books
-            self._refresh_prev()
+            from scipy.linalg import lapack
+
+            K = self._effective_tangent(m._kin(q_tan), ca, cv, eta, om, J)
+            lu, piv, info = lapack.dgbtrf(np.asfortranarray(K[:, 3:]), KL, KU, overwrite_ab=1)
+            piv = piv.astype(np.int32, copy=False)
+        if info != 0 or not np.all(np.isfinite(lu)):
+            raise RodParameterError(f"{where}.q_tan", "a point where the tangent is singular or not finite",
+                                    "where a regular tangent was formed")
+        return lu, piv
 
     def tip(self) -> TipSample:
         """Tip kinematics now."""
@@ -690,12 +787,13 @@ class RodDynamics:
             lu_old = np.ascontiguousarray(cache[0].T)
             piv_old = np.ascontiguousarray(cache[1], dtype=np.int32)
         hist = np.empty(self.max_iter + 2)
+        q_tan = np.empty(N)
         ok, it, r_norm, solves, nh, reformed = m._cmod.newton(
             m._kc, P, self._mass_band, self._MG_band, self._f_grav, self._Mc0, sc, Jv, fb, lu_old, piv_old,
-            lu_new, piv_new, hist)
+            lu_new, piv_new, hist, q_tan)
         self.last_residuals = hist[:nh].tolist()
         if reformed:
-            cache = [lu_new.T, piv_new, eta, 0, h, None if J is None else J.copy(), 0]
+            cache = [lu_new.T, piv_new, eta, 0, h, None if J is None else J.copy(), 0, q_tan, Om]
         return bool(ok), it, r_norm, solves, cache
 
     def _step(self, t1: float, h: float, load: TipLoad | None) -> int:
@@ -711,9 +809,7 @@ class RodDynamics:
         m = self.model
         am, af, beta, gamma = self._coef
         hh = h * h
-        cq = 1.0 / (beta * hh)  # d aux / dq
-        cv = gamma / (beta * h)  # d v / dq
-        ca = (1.0 - am) / (1.0 - af) * cq  # d q̈ / dq
+        cq, cv, ca = self._newton_coefs(h)  # d aux / dq, d v / dq, d q̈ / dq
         # rows: q predicted (aux_{n+1} = aux_n), its v and true a, and q̂ (q at aux_{n+1} = 0)
         C = np.array([[1.0, h, 0.0, 0.5 * hh],
                       [0.0, 1.0, 0.0, h],
@@ -795,7 +891,7 @@ class RodDynamics:
                     if info != 0:
                         r_norm = math.inf
                         break
-                    cache = [lu, piv, eta, 0, h, None if J is None else J.copy(), 0]
+                    cache = [lu, piv, eta, 0, h, None if J is None else J.copy(), 0, q.copy(), Om_d]
                     fresh = True
                 else:
                     fresh = False  # used once: may be re-formed at the next iterate

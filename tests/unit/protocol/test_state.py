@@ -60,7 +60,8 @@ def test_round_trip_is_bit_exact(kind):
     back = unpack_state(data, ad.state_schema, ad.state_dims())
     full = {k: state.get(k) for k in ad.state_schema.fields}
     if kind == "fe":
-        assert full["lu"] is not None and full["piv"].dtype == np.int32  # the tangent travels too
+        # the tangent travels as where it was formed; no LU, no pivots (recomputed on import)
+        assert full["tan_q"] is not None and not {"lu", "piv"} & set(full)
     _same({k: (np.asarray(v) if isinstance(v, np.ndarray) else v) for k, v in full.items()}, back)
 
 

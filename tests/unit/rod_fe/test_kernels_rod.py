@@ -106,23 +106,66 @@ def test_the_kernel_checks_its_arrays(monkeypatch):
         _beam_c.tangent(m._kc, m._kin(np.zeros(m.N)), np.empty((15, m.N)))
 
 
+def test_the_kernel_checks_its_index_inputs(monkeypatch):
+    """Pivots, counts and sizes the C kernel indexes with come from its caller: out of
+    range they raise ValueError (naming them) instead of reading out of bounds, also
+    from a solver whose cached factorization was corrupted in memory."""
+    from castsim.services.rod_fe.solver import _beam_c
+
+    monkeypatch.setenv("CASTSIM_KERNELS", "compiled")
+    rod = RodDynamics(Beam.from_tubes(paper_rod_sections(), 6), RobsonDrive(), integrator=GeneralizedAlpha(0.9),
+                      t0=0.05)
+    rod.advance(rod.t + 1e-3, 3)
+    assert rod._lu is not None
+    M = rod.model.N - 3
+    saved = rod.checkpoint()
+    for bad, row in ((2 ** 30, 0), (-1, 0), (M, M - 1), (7, 1)):  # row 1 may pivot to rows 1..6 only
+        rod.restore(saved)
+        rod._lu[1] = rod._lu[1].copy()
+        rod._lu[1][row] = bad
+        with pytest.raises(ValueError, match=rf"piv_old\[{row}\] = {bad} is not a pivot"):
+            rod.advance(rod.t + 1e-3, 3)
+    rod.restore(saved)
+    rod.advance(rod.t + 1e-3, 3)  # the checked pivots of a good factorization pass
+
+    m = rod.model
+    N = m.N
+    args = lambda sc, hist: (m._kc, np.zeros((4, N)), rod._mass_band, rod._MG_band, rod._f_grav,  # noqa: E731
+                             rod._Mc0, sc, np.zeros(4), np.zeros(2), None, None, np.empty((M, 16)),
+                             np.empty(M, np.int32), hist, np.empty(N))
+    for max_iter in (float("nan"), 1e300, -1.0, 9.0):  # hist holds 10: max_iter + 2 must fit
+        sc = np.array([1.0, 1.0, 0.0, 0.0, 1e-8, 1.0, 0.0, 1e-12, max_iter, 6, 0.1, 0, 0, 0])
+        with pytest.raises(ValueError, match="max_iter"):
+            _beam_c.newton(*args(sc, np.empty(10)))
+    with pytest.raises(ValueError, match="n must be in"):
+        _beam_c.new_beam(2 ** 30, *(np.zeros(1) for _ in range(9)))
+    with pytest.raises(ValueError, match="piv must hold"):
+        _beam_c.factor(m._kc, np.zeros(N), rod._mass_band, rod._MG_band, np.zeros(5), np.zeros(4),
+                       np.empty((M, 16)), np.empty(M - 1, np.int32))
+
+
 def test_a_checkpoint_crosses_between_the_kernels(monkeypatch):
-    """The factorized tangent in RodState (LAPACK's band LU and 0-based pivots) has one
-    format: a numpy-made checkpoint continues in the compiled solver as in the numpy one,
-    with the same reuse of that tangent, and back."""
+    """The tangent in RodState (where it was formed) and its in-process factors (LAPACK's
+    band LU and 0-based pivots) have one format: a numpy-made checkpoint continues in the
+    compiled solver as in the numpy one, with the same reuse of that tangent, and back,
+    with its factors or with the tangent factored again by the solver restoring it."""
+    import dataclasses
+
     beam = Beam.from_tubes(paper_rod_sections(), 12)
     make = lambda: RodDynamics(beam, RobsonDrive(), integrator=GeneralizedAlpha(0.9), t0=0.05)  # noqa: E731
     ref, fast = both(monkeypatch, make)
     for src, dst in ((ref, fast), (fast, ref)):
         src.advance(src.t + 1e-3, 3)
         cp = src.checkpoint()
-        assert cp.tangent is not None and cp.tangent[0].shape == (16, src.model.N - 3)
+        assert cp.tangent is not None and cp.tangent[0].shape == (src.model.N,)
+        assert cp.factors[0].shape == (16, src.model.N - 3) and cp.factors[1].dtype == np.int32
         a = src.advance(src.t + 1e-3, 3)
         iters = src.last_newton_iterations
-        dst.restore(cp)
-        b = dst.advance(dst.t + 1e-3, 3)
-        assert dst.last_newton_iterations == iters
-        close([s.pos for s in a], [s.pos for s in b])
-        close([s.vel for s in a], [s.vel for s in b])
-        lu_a, lu_b = src.checkpoint().tangent[0], dst.checkpoint().tangent[0]
-        close(lu_a, lu_b, 1e-8)
+        for state in (cp, dataclasses.replace(cp, factors=None)):
+            dst.restore(state)
+            b = dst.advance(dst.t + 1e-3, 3)
+            assert dst.last_newton_iterations == iters
+            close([s.pos for s in a], [s.pos for s in b])
+            close([s.vel for s in a], [s.vel for s in b])
+            lu_a, lu_b = src.checkpoint().factors[0], dst.checkpoint().factors[0]
+            close(lu_a, lu_b, 1e-8)

@@ -287,6 +287,66 @@ def test_checkpoint_restore_is_bit_identical():
     assert np.abs(sa.q - s0.q).max() > 1e-4  # it did move
 
 
+@pytest.mark.parametrize("kernels", ["numpy", "compiled"])
+def test_a_restore_factors_the_tangent_again_to_the_same_bits(monkeypatch, kernels):
+    """A RodState holds where its tangent was formed, not the factorization: restored
+    without its in-process factors (as an imported state is) the tangent is factored
+    again to the same bits and the run continues bit for bit."""
+    import dataclasses
+
+    monkeypatch.setenv("CASTSIM_KERNELS", kernels)
+    beam = Beam.from_tubes(paper_rod_sections(), 8)
+    make = lambda: RodDynamics(beam, RobsonDrive(), integrator=GeneralizedAlpha(0.8), braking_time=0.01)  # noqa: E731
+    rod = make()
+    assert rod.model.kernels == kernels
+    rod.advance(0.004, 8)
+    cp = rod.checkpoint()
+    assert cp.tangent is not None and cp.tangent[0].shape == (rod.model.N,)
+    a = rod.advance(0.008, 8)
+    other = make()
+    other.restore(dataclasses.replace(cp, factors=None))
+    lu, piv = other.checkpoint().factors
+    assert lu.tobytes() == cp.factors[0].tobytes() and piv.tobytes() == cp.factors[1].tobytes()
+    b = other.advance(0.008, 8)
+    assert [x.acc.tobytes() for x in a] == [y.acc.tobytes() for y in b]
+    assert other.checkpoint().q.tobytes() == rod.checkpoint().q.tobytes()
+
+
+def test_a_restore_checks_every_entry_and_changes_nothing_when_it_refuses():
+    import dataclasses
+
+    from castsim.services.rod_fe.solver.dynamics import TANGENT_MAX_AGE
+
+    rod = RodDynamics(Beam.from_tubes(paper_rod_sections(), 6), RobsonDrive(), integrator=GeneralizedAlpha(0.9))
+    rod.advance(0.003, 6)
+    cp = rod.checkpoint()
+    before = rod.checkpoint()
+    tan = cp.tangent  # (q_tan, om, eta, age, h, J, solves)
+    N = rod.model.N
+    bad = {
+        "RodState.q": dict(q=np.full(N, np.nan)), "RodState.v": dict(v=np.zeros(N + 1)),
+        "RodState.a": dict(a=np.full(N, 1e300)), "RodState.steps": dict(steps=-1),
+        "RodState.books": dict(books=np.full(7, np.inf)),
+        "RodState.tangent.q_tan": dict(tangent=(np.full(N, np.inf),) + tan[1:]),
+        "RodState.tangent.age": dict(tangent=tan[:3] + (TANGENT_MAX_AGE + 1,) + tan[4:]),
+        "RodState.tangent.h": dict(tangent=tan[:4] + (0.0,) + tan[5:]),
+        "RodState.tangent.solves": dict(tangent=tan[:6] + (rod.max_iter + 1,)),
+        "RodState.tangent.J": dict(tangent=tan[:5] + (np.zeros(3),) + tan[6:]),
+        "RodState.tangent.eta": dict(tangent=tan[:2] + (float("nan"),) + tan[3:]),
+    }
+    for field, change in bad.items():
+        with pytest.raises(RodParameterError) as exc:
+            rod.restore(dataclasses.replace(cp, factors=None, **change))
+        assert exc.value.field == field
+        after = rod.checkpoint()
+        assert after.t == before.t and after.q.tobytes() == before.q.tobytes()
+    # a (trusted, in-process) factorization whose pivots are out of range is not used
+    piv = cp.factors[1].copy()
+    piv[0] = 2 ** 30
+    rod.restore(dataclasses.replace(cp, factors=(cp.factors[0], piv)))
+    assert rod.checkpoint().factors[1].tobytes() == cp.factors[1].tobytes()
+
+
 def test_newton_divergence_names_step_time_iterations_and_residual():
     beam = uniform(10)
     drive = lambda t: (math.pi + 1e4 * t * t, 2e4 * t, 2e4)  # absurd: 2500 rad in 0.5 s
