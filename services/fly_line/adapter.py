@@ -33,7 +33,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from castsim.protocol.messages import Configure, LineDiagnostics, Message, Shape, Step, TipForce, TipKinematics
-from castsim.protocol.state import StateField, StateSchema
+from castsim.protocol.state import StateField, StateSchema, bounded
 from castsim.services.adapter import AdapterError, SolverAdapter, section_choice, section_number
 from castsim.services.fly_line.solver import FlyLine, LineError, LineParams, LineState, TipTrajectory
 from castsim.services.fly_line.solver import presets
@@ -60,12 +60,13 @@ MAX_ELEMENTS = MAX_LINE_ELEMENTS  # the scenario's range, enforced again: a Conf
 #: The exported state: the `LineState` (n = elements) and the previous window's tip
 #: (the start of a trajectory without samples; absent before the first window).
 STATE_SCHEMA = StateSchema("castsim.fly_line/1", {
-    "t": StateField("float"), "phi": StateField("array", ("n",)), "dphi": StateField("array", ("n",)),
-    "work_tip": StateField("float"), "work_air": StateField("float"),
-    "work_bend": StateField("float", optional=True),  # only with bending dampers (eta > 0)
-    "prev_t": StateField("float", optional=True), "prev_pos": StateField("array", (2,), optional=True),
-    "prev_vel": StateField("array", (2,), optional=True), "prev_acc": StateField("array", (2,), optional=True),
+    "t": StateField("float"), "phi": bounded("array", ("n",)), "dphi": bounded("array", ("n",)),
+    "work_tip": bounded("float"), "work_air": bounded("float"),
+    "work_bend": bounded("float", optional=True),  # only with bending dampers (eta > 0)
+    "prev_t": bounded("float", optional=True), "prev_pos": bounded("array", (2,), optional=True),
+    "prev_vel": bounded("array", (2,), optional=True), "prev_acc": bounded("array", (2,), optional=True),
 })
+_PREV = ("prev_t", "prev_pos", "prev_vel", "prev_acc")
 
 
 def _section_values(s: Mapping[str, Any]) -> dict[str, Any]:
@@ -298,6 +299,11 @@ class FlyLineAdapter(SolverAdapter):
 
     def load_state(self, state: Mapping[str, Any]) -> None:
         self._need()
+        given = [k for k in _PREV if state.get(k) is not None]
+        if given and len(given) < len(_PREV):
+            missing = next(k for k in _PREV if state.get(k) is None)
+            raise AdapterError(f"Restore.state.{missing}: the previous tip needs prev_t, prev_pos, prev_vel and "
+                               "prev_acc together", field=f"Restore.state.{missing}", code="validation")
         self.state = LineState(state["t"], state["phi"], state["dphi"], state["work_tip"], state["work_air"],
                                state.get("work_bend") or 0.0)
         if state.get("prev_t") is None:

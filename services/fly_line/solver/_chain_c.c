@@ -18,9 +18,12 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#include <limits.h>
 
 #include "_kernel_buffers.h"
 #include "_band_lu.h"
+
+#define MAX_ELEMENTS (1 << 24)
 
 #ifndef __GLIBC__ /* sincos is glibc's: elsewhere the two calls (the same values) */
 #define sincos(x, s, c) (*(s) = sin(x), *(c) = cos(x))
@@ -60,8 +63,8 @@ static PyObject *new_chain(PyObject *self, PyObject *args) {
     if (!PyArg_ParseTuple(args, "iiiiidddd" "OOOOOOOOO", &n, &fly, &air, &bend, &clamp_on, &clamp, &g, &mf,
                           &kfly, &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6], &o[7], &o[8]))
         return NULL;
-    if (n < 1) {
-        PyErr_SetString(PyExc_ValueError, "n must be >= 1");
+    if (n < 1 || n > MAX_ELEMENTS) { /* 2 (n + 1) + n Newton rows stay ints */
+        PyErr_Format(PyExc_ValueError, "n must be in [1, %d], got %d", MAX_ELEMENTS, n);
         return NULL;
     }
     static const char *names[9] = {"cdx", "cdy", "L", "m", "reR", "lnkD", "kS", "kb", "cb"};
@@ -518,8 +521,8 @@ static PyObject *py_rk4_window(PyObject *self, PyObject *args) {
         K = t2.len / 8;
         PyBuffer_Release(&t2);
     }
-    if (K < 2) {
-        PyErr_SetString(PyExc_ValueError, "tk must hold >= 2 knots");
+    if (K < 2 || K > INT_MAX / 12) { /* tip_eval takes K as an int */
+        PyErr_SetString(PyExc_ValueError, "tk must hold 2 to INT_MAX / 12 knots");
         return NULL;
     }
     PyObject *objs[8] = {oy, oS, oE, oF, otk, oc, ow, oprev};
@@ -1005,8 +1008,8 @@ static PyObject *py_dirk_window(PyObject *self, PyObject *args) {
         K = t2.len / 8;
         PyBuffer_Release(&t2);
     }
-    if (K < 2) {
-        PyErr_SetString(PyExc_ValueError, "tk must hold >= 2 knots");
+    if (K < 2 || K > INT_MAX / 12) { /* tip_eval takes K as an int */
+        PyErr_SetString(PyExc_ValueError, "tk must hold 2 to INT_MAX / 12 knots");
         return NULL;
     }
     Py_ssize_t lens[9] = {n2, 3, m, m, K, 12 * (K - 1), ns * ns, ns, ns};

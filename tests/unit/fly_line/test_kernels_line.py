@@ -310,6 +310,14 @@ def test_the_kernel_checks_its_arrays(monkeypatch):
         _chain_c.core(fast._kc, np.zeros(n), np.zeros(n), 0.0, 0.0, 0.0, 0.0, np.zeros(n)[::-1])
 
 
+def test_the_kernel_checks_its_sizes():
+    """Sizes the line's C kernel keeps as ints are bounded: a huge element count raises."""
+    from castsim.services.fly_line.solver import _chain_c
+
+    with pytest.raises(ValueError, match="n must be in"):
+        _chain_c.new_chain(2 ** 30, 0, 0, 0, 0, 0.0, 9.81, 0.0, 0.0, *(np.zeros(6) for _ in range(9)))
+
+
 FALLBACK = textwrap.dedent("""
     import importlib.abc, sys, warnings
     class Block(importlib.abc.MetaPathFinder):  # the extensions are "not built"
