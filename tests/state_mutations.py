@@ -91,8 +91,3 @@ def mutations(envelope: bytes, schema, dims: Mapping[str, int]) -> Iterator[tupl
         if fname in fields:
             del bad["fields"][fname]
             yield fname, "deleted", msgpack.packb(bad, use_bin_type=True)
-
-
-def representative(all_mutations: list[tuple[str, str, bytes]], labels: tuple[str, ...]) -> list:
-    """The mutations whose label is one of ``labels`` (every field keeps its share)."""
-    return [m for m in all_mutations if m[1] in labels]

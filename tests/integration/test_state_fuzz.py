@@ -19,7 +19,6 @@ tip load and Jacobian on the rod: tests/unit/services/test_state_fuzz.py.
 """
 from __future__ import annotations
 
-import dataclasses
 import threading
 import time
 

@@ -180,3 +180,29 @@ def test_the_configured_dims_are_enforced():
     with pytest.raises(ValidationError) as info:
         unpack_state(data, SCHEMA, {"n": 30}, where="Restore.state")
     assert info.value.field == "Restore.state.x" and "n=30" in str(info.value)
+
+
+def test_declared_bounds_are_enforced_on_both_sides_naming_the_field():
+    from castsim.protocol.state import MAX_MAGNITUDE, bounded
+
+    schema = StateSchema("bounded/1", {
+        "t": StateField("float"), "age": StateField("int", minimum=0, maximum=20),
+        "piv": StateField("int_array", ("n",), minimum=0, maximum=4), "x": bounded("array", ("n",)),
+        "w": bounded("float", optional=True)})
+    good = {"t": 0.0, "age": 20, "piv": np.array([0, 4, 2], dtype=np.int32), "x": np.full(3, MAX_MAGNITUDE)}
+    assert unpack_state(pack_state(schema, good, {"n": 3}), schema, {"n": 3})["age"] == 20
+    for name, value in (("age", 21), ("age", -1), ("piv", np.array([0, 5, 2])), ("piv", np.array([-1, 0, 0])),
+                        ("x", np.array([0.0, -1e101, 0.0])), ("w", 1e101)):
+        bad = {**good, name: value}
+        with pytest.raises(ValidationError) as info:
+            pack_state(schema, bad, {"n": 3})
+        assert info.value.field == f"state[bounded/1].{name}" and "out of range" in str(info.value)
+        env = msgpack.unpackb(pack_state(schema, good, {"n": 3}))
+        arr = np.asarray(value, dtype=float)
+        env["fields"][name] = ({"dtype": "<f8", "shape": list(arr.shape), "data": arr.tobytes()} if arr.ndim
+                               else value)
+        with pytest.raises(ValidationError) as info:
+            unpack_state(msgpack.packb(env), schema, {"n": 3}, where="Restore.state")
+        assert info.value.field == f"Restore.state.{name}", info.value
+    with pytest.raises(ValueError, match="no bounds"):
+        StateField("bool", minimum=0)

@@ -5,12 +5,11 @@ huge values, wrong lengths, shapes, dtypes and layouts, deleted and added fields
 an ErrorReply of code "validation" naming ``Restore.state.<field>``, or is taken and the
 next Step answers (an Ack, or a "solver" ErrorReply when the solver cannot step from
 that state); never an exception, and a good Restore afterwards steps bit for bit as the
-reference. The same through a real process over Zenoh, for a representative subset:
-tests/integration/test_state_fuzz.py.
+reference. The same full set through real processes over Zenoh (without the rod's tip
+load): tests/integration/test_state_fuzz.py.
 """
 from __future__ import annotations
 
-import dataclasses
 
 import pytest
 
