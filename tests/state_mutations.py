@@ -1,5 +1,5 @@
 """Mutations of an exported participant state (`castsim.protocol.state` envelope), for
-the state fuzz (tests/unit/services/test_state_fuzz.py, tests/integration/test_state_fuzz.py).
+the state fuzz (tests/unit/services/test_state_import_fuzz.py, tests/integration/test_state_fuzz.py).
 
 `mutations(envelope, schema, dims)` yields ``(field, label, envelope bytes)`` for every
 field of the schema: numbers out of bounds, negative, NaN, ±inf, huge (beyond int64 and

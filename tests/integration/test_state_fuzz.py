@@ -15,7 +15,7 @@ them in a few seconds): each gets an ErrorReply of code "validation" naming
 ``Restore.state.<field>``, or is taken and the next Step answers (an Ack, or a "solver"
 ErrorReply when the solver cannot step from that state). The process never dies, and at
 the end a good Restore steps to the same bytes as before the fuzz. The unit twin with a
-tip load and Jacobian on the rod: tests/unit/services/test_state_fuzz.py.
+tip load and Jacobian on the rod: tests/unit/services/test_state_import_fuzz.py.
 """
 from __future__ import annotations
 
