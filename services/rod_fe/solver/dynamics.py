@@ -171,10 +171,15 @@ class TipLoad:
 def _state_array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
     """A restored state's array: a float copy of ``shape``, finite, within MAX_STATE_MAGNITUDE."""
     a = np.array(value, dtype=float)
-    if a.shape != shape or not np.all(np.abs(a) <= MAX_STATE_MAGNITUDE):
+    if a.shape != shape or not _within(a):
         raise RodParameterError(name, f"an array of shape {a.shape}",
                                 f"finite, of shape {shape}, entries within ±{MAX_STATE_MAGNITUDE:g}")
     return a
+
+
+def _within(a: np.ndarray) -> bool:
+    """Every entry within ±MAX_STATE_MAGNITUDE (NaN is not)."""
+    return not a.size or bool(a.max() <= MAX_STATE_MAGNITUDE and a.min() >= -MAX_STATE_MAGNITUDE)
 
 
 def _frozen_copy(a: np.ndarray) -> np.ndarray:
@@ -481,7 +486,14 @@ class RodDynamics:
         before anything changes; the tangent is factored again unless ``state.factors``
         holds a valid factorization of it."""
         N = self.model.N
-        rows = [_state_array(f"RodState.{name}", getattr(state, name), (N,)) for name in ("q", "v", "a", "aux")]
+        names = ("q", "v", "a", "aux")
+        try:
+            S = np.array([getattr(state, k) for k in names], dtype=float)
+        except (ValueError, TypeError):
+            S = None
+        if S is None or S.shape != (4, N) or not _within(S):  # which one
+            for k in names:
+                _state_array(f"RodState.{k}", getattr(state, k), (N,))
         t = _num("RodState.t", state.t)
         steps = state.steps
         if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or not 0 <= steps <= 2 ** 53:
@@ -490,7 +502,7 @@ class RodDynamics:
         books = None if state.books is None else _state_array("RodState.books", state.books, (BOOKS,))
         before = (self._t, self._S, self._steps, self._lu, self._books, self._prev)
         self._t = t
-        self._set_state(np.array(rows))
+        self._set_state(S)
         self._steps = int(steps)
         self._lu = lu
         try:
@@ -499,8 +511,6 @@ class RodDynamics:
             else:
                 self._books = books
                 self._refresh_prev()
-            if not all(math.isfinite(e) for e in self.energies()):
-                raise ValueError("its energies are not finite")
         except (ValueError, ArithmeticError) as e:  # all at once: the solver is as it was
             self._t, S, self._steps, self._lu, self._books, self._prev = before
             self._set_state(S)
@@ -526,18 +536,17 @@ class RodDynamics:
         if J is not None:
             J = _state_array(f"{where}.J", J, (2, 2))
         lu = piv = None
-        if factors is not None and len(factors) == 2:
-            lu, piv = (np.array(x) for x in factors)
+        if factors is not None and len(factors) == 2:  # in-process: the pivots checked, then used
+            lu, piv = (np.asarray(x) for x in factors)
             M = N - 3
-            ok = (lu.shape == (BAND_ROWS, M) and lu.dtype == np.float64 and piv.shape == (M,)
-                  and np.issubdtype(piv.dtype, np.integer) and np.all(np.isfinite(lu))
-                  and np.array_equal(np.clip(piv, np.arange(M), np.minimum(np.arange(M) + KL, M - 1)), piv))
-            if not ok:
+            j = np.arange(M)
+            if (lu.shape == (BAND_ROWS, M) and lu.dtype == np.float64 and piv.shape == (M,)
+                    and piv.dtype == np.int32 and np.all((piv >= j) & (piv <= np.minimum(j + KL, M - 1)))):
+                lu, piv = np.array(lu, order="F"), piv.copy()
+            else:
                 lu = piv = None
         if lu is None:
             lu, piv = self._factor_tangent(q_tan, om, eta, h, J)
-        else:
-            lu = np.array(lu, order="F")
         return [lu, piv, eta, int(age), h, J, int(last), q_tan, om]
 
     def _newton_coefs(self, h: float) -> tuple[float, float, float]:
