@@ -195,6 +195,7 @@ class RodFEAdapter(SolverAdapter):
         self._shape_every = shape_every
         self._window_residual = {}
         self._books_end = None
+        self._factors = []
         tip = self.dyn.tip()
         return {"model": "fe", "elements": beam.n_elements, "length": beam.length, "mass": beam.mass,
                 "sub_steps": n_sub, "braking_eta": self.dyn.braking_eta or 0.0,
@@ -275,7 +276,7 @@ class RodFEAdapter(SolverAdapter):
         self._books_end = None
 
     def state_dims(self) -> Mapping[str, int]:
-        return {} if self.dyn is None else {"N": self.dyn.model.N, "free": self.dyn.model.N - 3}
+        return {} if self.dyn is None else {"N": self.dyn.model.N}
 
     def energy(self) -> dict[str, Any]:
         """The books in total (`RodEnergy.to_dict`) and the worst window's residual."""
