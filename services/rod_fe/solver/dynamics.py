@@ -585,6 +585,13 @@ class RodDynamics:
             lu, piv, info = lapack.dgbtrf(np.asfortranarray(K[:, 3:]), KL, KU, overwrite_ab=1)
             piv = piv.astype(np.int32, copy=False)
         if info != 0 or not np.all(np.isfinite(lu)):
+            if J is not None:  # the tip Jacobian's term alone can make it singular: name J then
+                try:
+                    self._factor_tangent(q_tan, om, eta, h, None)
+                except RodParameterError:
+                    pass
+                else:
+                    raise RodParameterError(f"{where}.J", J, "a tip Jacobian that leaves the tangent regular")
             raise RodParameterError(f"{where}.q_tan", "a point where the tangent is singular or not finite",
                                     "where a regular tangent was formed")
         return lu, piv
