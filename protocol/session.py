@@ -25,6 +25,14 @@ flag with its environment variable:
 
 Endpoints then use ``tls/<host>:<port>``; with a root CA set the peer's name is
 verified, so connect to the name (or IP) in the listener's certificate.
+
+Message size: zenoh reassembles a whole message before any callback sees it, up to
+``transport/link/rx/max_message_size`` (zenoh's default 1 GiB). Every session here
+refuses larger ones than `ZenohSettings.max_message_bytes`: by default
+DEFAULT_MAX_MESSAGE_BYTES (65 MiB: an Ack carrying the largest exported state the
+protocol allows, 64 MiB, and its envelope); a participant sets its own from its input
+caps (`castsim.services.inbox`). Zenoh drops a larger message unread and keeps the link;
+a config file (``--zenoh-config``) that sets the key wins.
 """
 from __future__ import annotations
 
@@ -47,6 +55,10 @@ MODES = ("peer", "client", "router")
 _GOSSIP_STRATEGY = "scouting/gossip/autoconnect_strategy"
 DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_RUN = "cast"
+# the largest legal message: an Ack with a state of codec.MAX_STATE_BYTES (64 MiB; not imported:
+# `castsim run --check` stays without numpy) and its envelope
+DEFAULT_MAX_MESSAGE_BYTES = (64 << 20) + (1 << 20)
+_RX_MAX = "transport/link/rx/max_message_size"
 
 
 @dataclass(frozen=True)
@@ -69,6 +81,7 @@ class ZenohSettings:
     user: str | None = None                  # user/password authentication (needs password)
     password: str | None = field(default=None, repr=False)
     auth_dictionary: str | None = None       # file of "user:password" lines a listener accepts
+    max_message_bytes: int | None = None     # zenoh's rx limit per message (None: DEFAULT_MAX_MESSAGE_BYTES)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -143,6 +156,8 @@ class ZenohSettings:
             self.check_security()
             for key, value in self.security_config().items():
                 cfg.insert_json5(key, json.dumps(value))
+        if not (self.config_file and _json(cfg, _RX_MAX) != _json(zenoh.Config(), _RX_MAX)):
+            cfg.insert_json5(_RX_MAX, json.dumps(self.rx_max_message_size()))
         if self.mode == "peer" and self.user and not file_sets(_GOSSIP_STRATEGY):
             # zenoh 1.10 rejects the second of two simultaneous peer-to-peer links when
             # usrpwd is on (the accepting side knows the user, the opening side does not:
@@ -152,6 +167,10 @@ class ZenohSettings:
             # connects, so there is no duplicate (every peer of a run is reachable on loopback).
             cfg.insert_json5(_GOSSIP_STRATEGY, json.dumps({"peer": {"to_router": "always", "to_peer": "greater-zid"}}))
         return cfg
+
+    def rx_max_message_size(self) -> int:
+        """The largest zenoh message this session takes (bytes)."""
+        return int(self.max_message_bytes or DEFAULT_MAX_MESSAGE_BYTES)
 
     def security_config(self) -> dict[str, object]:
         """The zenoh config keys (``"transport/link/tls/..."`` -> value) of the TLS and
@@ -182,6 +201,7 @@ class ZenohSettings:
             tree["listen"] = {"endpoints": list(self.effective_listen())}
         if self.effective_connect():
             tree["connect"] = {"endpoints": list(self.effective_connect())}
+        tree["transport"] = {"link": {"rx": {"max_message_size": self.rx_max_message_size()}}}
         if self.secured:
             self.check_security()
         for key, value in self.security_config().items():
@@ -262,6 +282,14 @@ def endpoint(value: str) -> str:
     if reason:
         raise argparse.ArgumentTypeError(f"{value!r}: {reason}")
     return value
+
+
+def _json(cfg: zenoh.Config, key: str):
+    try:
+        value = cfg.get_json(key)
+    except Exception:
+        return None
+    return json.loads(value) if isinstance(value, str) else value
 
 
 def _has(cfg: zenoh.Config, key: str) -> bool:

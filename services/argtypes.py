@@ -72,6 +72,21 @@ def positive_int(text: str) -> int:
     return v
 
 
+_BYTE_UNITS = {"": 1, "b": 1, "k": 1 << 10, "kib": 1 << 10, "m": 1 << 20, "mib": 1 << 20,
+               "g": 1 << 30, "gib": 1 << 30}
+
+
+def byte_size(text: str) -> int:
+    """A size in bytes: a whole number, optionally with a binary unit (``512KiB``, ``8 MiB``,
+    ``1G``; k/K, M, G are powers of 1024)."""
+    t = text.strip()
+    num = t.rstrip("KMGBikmgb ").strip()
+    unit = t[len(num):].strip().lower()
+    if len(t) > 32 or unit not in _BYTE_UNITS or not num.isdigit():
+        raise argparse.ArgumentTypeError(f"expected a size in bytes such as 1048576, 512KiB or 8MiB, got {text!r}")
+    return int(num) * _BYTE_UNITS[unit]
+
+
 def set_option(parser: argparse.ArgumentParser, flag: str, *, help: str | None = None,
                type: Callable[[str], Any] | None = None) -> None:
     """Give the option ``flag`` of an already built ``parser`` a command-specific help text

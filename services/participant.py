@@ -25,6 +25,11 @@ A participant ``name`` in run ``run``:
 The session, the queryable, the subscriber, the token and the publishers are context
 managers (``with``): whatever ends `serve`, they are undeclared and closed in order.
 
+Memory is bounded in bytes (`castsim.services.inbox`, flags ``--max-request-bytes``,
+``--max-queued-bytes``, ``--max-tip-bytes``, ``--max-tip-buffer-bytes``): a request over
+its cap, or one that does not fit in the queue, is answered at once unread with an
+ErrorReply naming the cap; a tip over its cap is dropped, logged, and fails its Step.
+
 Errors never kill the service: a control payload it cannot decode/validate gets
 ErrorReply(code "decode" | "validation" | "version", field, message); an AdapterError
 gets code ``err.code`` (normally "solver"); anything unexpected gets "internal"; an
@@ -45,6 +50,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import ctypes
+import dataclasses
 import math
 import os
 import queue
@@ -53,7 +59,6 @@ import sys
 import threading
 import time
 import traceback
-from collections import OrderedDict
 from typing import Any, Callable, Sequence
 
 from castsim.protocol import codec, keys
@@ -67,12 +72,14 @@ from castsim.protocol.session import (
     ZenohSettings, add_zenoh_arguments, exit_now, open_session, run_from_args, settings_from_args,
 )
 from castsim.services.adapter import AdapterError, SolverAdapter
+from castsim.services.inbox import (
+    QUERY_OVERHEAD, Limits, RequestQueue, TipDropped, TipInbox, add_limit_arguments, limits_from_args,
+)
 
 __all__ = ["serve", "add_service_parser", "service_main", "ControlHandler", "single_thread_blas"]
 
 _STOP = object()
 _SWITCH_INTERVAL = 2e-4  # s, GIL hand-over to zenoh's callback threads (see serve)
-_TIP_BUFFER = 256  # (window, iteration) entries kept for a line (a rod runs ahead by ≤ 2 credits)
 MAX_CREDIT = 100  # windows one Step may grant (Step.windows), told in the Configure Ack's info["max_windows"]
 
 
@@ -158,11 +165,12 @@ class ControlHandler:
         self._failed_window: int | None = None
 
     # -- replies
-    def _error(self, code: str, field: str, message: str, window: int = -1) -> bytes:
+    def _error(self, code: str, field: str, message: str, window: int = -1, log: bool = True) -> bytes:
         if code not in ERROR_CODES:
             code = "solver"
         field, message = _clip(field, 200), _clip(message, MAX_REPLY_TEXT)
-        self.log(f"error reply ({code}{', ' + field if field else ''}): {message}")
+        if log:
+            self.log(f"error reply ({code}{', ' + field if field else ''}): {message}")
         t = self.t if math.isfinite(self.t) else float("nan")
         window = window if isinstance(window, int) and abs(window) < 2 ** 63 else -1
         try:
@@ -171,6 +179,10 @@ class ControlHandler:
         except ProtocolError:  # e.g. a lone surrogate in the text: still answer
             return codec.encode(ErrorReply(participant=self.name, code=code, field="",
                                            message="(error text not encodable)", window=-1))
+
+    def refusal(self, code: str, field: str, message: str) -> bytes:
+        """An encoded ErrorReply for a request refused unread (any thread; not logged)."""
+        return self._error(code, field, message, log=False)
 
     def _ack(self, request: str, window: int, iteration: int, info: dict[str, Any]) -> bytes:
         t = self.t if math.isfinite(self.t) else 0.0
@@ -349,64 +361,28 @@ class ControlHandler:
         self.window = window - 1
 
 
-class _TipInbox:
-    """TipKinematics received by subscription, keyed by (window, iteration). Samples
-    are stored raw by zenoh's thread and decoded by the waiting main thread."""
-
-    def __init__(self, log: Callable[[str], None]) -> None:
-        self._cond = threading.Condition()
-        self._raw: list[tuple[str, bytes]] = []
-        self._items: OrderedDict[tuple[int, int], TipKinematics] = OrderedDict()
-        self._log = log
-
-    def put_raw(self, key: str, data: bytes) -> None:
-        with self._cond:
-            self._raw.append((key, data))
-            if len(self._raw) > 4 * _TIP_BUFFER:  # nobody waiting for a long time: keep the newest
-                del self._raw[: len(self._raw) - _TIP_BUFFER]
-            self._cond.notify_all()
-
-    def _drain(self) -> None:
-        with self._cond:
-            raw, self._raw = self._raw, []
-        for key, data in raw:
-            try:
-                msg = codec.decode(data, expect=TipKinematics)
-            except ProtocolError as exc:
-                self._log(f"ignored a malformed sample on {key} ({exc.field}): {exc}")
-                continue
-            self._items[(msg.window, msg.iteration)] = msg
-            self._items.move_to_end((msg.window, msg.iteration))
-            while len(self._items) > _TIP_BUFFER:
-                self._items.popitem(last=False)
-
-    def wait(self, window: int, iteration: int, timeout: float, stop: threading.Event) -> TipKinematics:
-        deadline = time.monotonic() + timeout
-        while True:
-            self._drain()
-            msg = self._items.get((window, iteration))
-            if msg is not None:
-                return msg
-            left = deadline - time.monotonic()
-            if left <= 0 or stop.is_set():
-                raise TimeoutError(window, iteration)
-            with self._cond:
-                if not self._raw:
-                    self._cond.wait(min(left, 0.1))
+def _query_bytes(query) -> int:
+    """What a query holds: its payload and attachment (bytes), unread."""
+    return sum(len(z) for z in (query.payload, query.attachment) if z is not None)
 
 
 def serve(adapter: SolverAdapter, *, name: str, run: str, settings: ZenohSettings,
-          input_timeout: float = 30.0) -> int:
+          input_timeout: float = 30.0, limits: Limits | None = None) -> int:
     """Host ``adapter`` as participant ``name`` of ``run`` until Finish or a signal.
     Returns the exit code (0 on Finish, SIGINT or SIGTERM).
 
     A request's deadline is ``input_timeout`` s after it *arrived*: a line waits for
-    its tip until then, and requests queued behind a slow one do not add up."""
+    its tip until then, and requests queued behind a slow one do not add up.
+    ``limits``: the byte caps on its input (`castsim.services.inbox.Limits`); the
+    session's zenoh message size limit is set from them."""
     keys.validate_run(run)
     keys.validate_participant(name)
+    limits = limits or Limits()
+    settings = dataclasses.replace(settings, max_message_bytes=limits.message_bytes)
     stop = threading.Event()
-    work: queue.SimpleQueue = queue.SimpleQueue()
-    inbox = _TipInbox(lambda text: _log(name, run, text))
+    work = RequestQueue(limits.queued_bytes)
+    inbox = TipInbox(limits, lambda text: _log(name, run, text), where=keys.tip(run))
+    refused = [0]  # requests refused unread (logged one by one up to 10, then at powers of two)
     reason = "finish"
     deadline = math.inf  # of the request being handled (time.monotonic())
 
@@ -414,7 +390,7 @@ def serve(adapter: SolverAdapter, *, name: str, run: str, settings: ZenohSetting
         nonlocal reason
         reason = signal.Signals(signum).name
         stop.set()
-        work.put(_STOP)
+        work.stop(_STOP)
 
     previous = {}
     if threading.current_thread() is threading.main_thread():
@@ -445,6 +421,10 @@ def serve(adapter: SolverAdapter, *, name: str, run: str, settings: ZenohSetting
                     return ()
                 try:
                     return (inbox.wait(step.window, step.iteration, deadline - time.monotonic(), stop),)
+                except TipDropped as exc:
+                    raise AdapterError(
+                        f"the TipKinematics for window {step.window}, iteration {step.iteration} on "
+                        f"{keys.tip(run)} was dropped: {exc}", field="TipKinematics", code="validation") from None
                 except TimeoutError:
                     raise AdapterError(
                         f"no TipKinematics for window {step.window}, iteration {step.iteration} "
@@ -460,10 +440,30 @@ def serve(adapter: SolverAdapter, *, name: str, run: str, settings: ZenohSetting
             sys.setswitchinterval(min(sys.getswitchinterval(), _SWITCH_INTERVAL))
 
             def on_tip(sample) -> None:
-                inbox.put_raw(str(sample.key_expr), sample.payload.to_bytes())
+                inbox.put(str(sample.key_expr), sample.payload)
+
+            def refuse(query, code: str, text: str) -> None:
+                refused[0] += 1
+                n = refused[0]
+                if n <= 10 or n & (n - 1) == 0:
+                    _log(name, run, f"error reply ({code}, request): {text} ({n} refused so far)")
+                try:
+                    query.reply(query.key_expr, handler.refusal(code, "request", text), express=True)
+                except Exception as exc:  # the querier may be gone
+                    _log(name, run, f"could not answer a query: {type(exc).__name__}: {exc}")
+                finally:
+                    query.drop()
 
             def on_query(query) -> None:
-                work.put((time.monotonic(), query))
+                # checked before anything is read or queued: zenoh's thread, the main one may be busy
+                size = _query_bytes(query)
+                if size > limits.request_bytes:
+                    refuse(query, "validation", f"request of {size} bytes is over this participant's cap of "
+                           f"{limits.request_bytes} bytes (--max-request-bytes, CASTSIM_MAX_REQUEST_BYTES)")
+                elif not work.offer((time.monotonic(), query), size + QUERY_OVERHEAD):
+                    refuse(query, "state", f"request of {size} bytes refused: {work.held} bytes of requests "
+                           f"are held already, the cap is {limits.queued_bytes} bytes "
+                           f"(--max-queued-bytes, CASTSIM_MAX_QUEUED_BYTES)")
 
             direct = zenoh.handlers.Callback  # indirect=False: trivial callbacks, no thread hop
             with contextlib.ExitStack() as declared:
@@ -476,7 +476,7 @@ def serve(adapter: SolverAdapter, *, name: str, run: str, settings: ZenohSetting
                 blas_rechecked = False  # libraries a solver loads at Configure get one thread too
                 while not finished and not stop.is_set():
                     try:
-                        item = work.get(timeout=0.5)
+                        item, charge = work.get(timeout=0.5)
                     except queue.Empty:
                         continue
                     if item is _STOP:
@@ -495,6 +495,7 @@ def serve(adapter: SolverAdapter, *, name: str, run: str, settings: ZenohSetting
                     finally:
                         query.drop()
                         del query, item
+                        work.release(charge)
                 if not finished:
                     _log(name, run, f"stopping on {reason}")
             # token, queryable and subscriber undeclared; publishers and session next
@@ -511,11 +512,21 @@ def _add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         help=f"participant name, the key castsim/<run>/<name>/ctl (default: {name})")
     parser.add_argument("--input-timeout", type=float, default=30.0, metavar="S",
                         help="how long a line waits for the window's tip kinematics (s, default 30)")
+    add_limit_arguments(parser)
+
+
+def _limits(args: argparse.Namespace) -> Limits:
+    try:
+        return limits_from_args(args)
+    except ValueError as exc:
+        print(f"castsim {getattr(args, 'name', '')}: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 def _run(args: argparse.Namespace, make_adapter: Callable[[], SolverAdapter]) -> int:
+    limits = _limits(args)
     return serve(make_adapter(), name=args.name, run=run_from_args(args),
-                 settings=settings_from_args(args), input_timeout=args.input_timeout)
+                 settings=settings_from_args(args), input_timeout=args.input_timeout, limits=limits)
 
 
 def _run_and_exit(args: argparse.Namespace, make_adapter: Callable[[], SolverAdapter]) -> int:
