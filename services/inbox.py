@@ -8,7 +8,7 @@ variable (the flag wins; sizes take ``KiB``/``MiB``/``GiB``):
 | one control request (payload + attachment) | ``--max-request-bytes`` | ``CASTSIM_MAX_REQUEST_BYTES`` | 8 MiB | the largest legal request of a built-in participant is the Restore of a 1000-element FE rod's state, 0.5 MB; a Configure is a few KB |
 | requests held (queued or being handled) | ``--max-queued-bytes`` | ``CASTSIM_MAX_QUEUED_BYTES`` | 32 MiB | the orchestrator has ≤ 3 Steps (≈ 200 B each) in flight per participant, and one Restore at a restart |
 | one TipKinematics sample (the line) | ``--max-tip-bytes`` | ``CASTSIM_MAX_TIP_BYTES`` | 1 MiB | the largest legal tip carries MAX_SUBSTEPS + 1 = 10 001 sub-step samples: 0.56 MB |
-| tips buffered (the line) | ``--max-tip-buffer-bytes`` | ``CASTSIM_MAX_TIP_BUFFER_BYTES`` | 64 MiB | the rod runs ahead by ≤ 2 credits of 20 windows: 40 tips, 22 MB of the largest ones (114 fit) |
+| tips buffered (the line) | ``--max-tip-buffer-bytes`` | ``CASTSIM_MAX_TIP_BUFFER_BYTES`` | 32 MiB | the rod runs ahead by ≤ 2 credits of 20 windows: 40 tips, 22 MB of the largest ones (57 fit) |
 
 Past a cap: a request over ``--max-request-bytes`` is answered at once, unread, with
 ErrorReply(``validation``, field ``request``), one that does not fit in
@@ -19,6 +19,11 @@ once (ErrorReply ``validation``, field ``TipKinematics``) naming the cap, so a r
 tips are too big fails the run clearly. Tips past ``--max-tip-buffer-bytes`` evict the
 oldest (as the 256-entry count cap does); one evicted before it was used fails its Step
 the same way.
+
+What the caps bound is the bytes held; the process's resident memory for them can be
+up to about twice that: a tip is copied out of zenoh by zenoh's thread and decoded by
+the main one, and the C allocator keeps per-thread arenas (measured, 200 tips of
+0.94 MB under a 64 MiB buffer cap: +136 MiB, +85 MiB before any was decoded).
 
 Zenoh itself reassembles a whole message before any callback sees it: a participant's
 session refuses larger ones than `Limits.message_bytes` (twice the largest per-message
@@ -62,7 +67,7 @@ class Limits:
     request_bytes: int = 8 * MIB
     queued_bytes: int = 32 * MIB
     tip_bytes: int = 1 * MIB
-    tip_buffer_bytes: int = 64 * MIB
+    tip_buffer_bytes: int = 32 * MIB
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -258,19 +263,23 @@ class TipInbox:
             self._cond.notify_all()
 
     def _drain(self) -> None:
-        with self._cond:
-            raw, self._raw = self._raw, deque()
-        decoded = []
-        bad = 0
-        for key, data in raw:
+        """Decode the waiting samples one at a time (each raw copy freed before the next is
+        decoded, so raw + decoded stay within the cap); the main thread."""
+        while True:
+            with self._cond:
+                if not self._raw:
+                    return
+                key, data = self._raw.popleft()  # still counted in _bytes: its decoded form takes its place
             try:
-                decoded.append((codec.decode(data, expect=TipKinematics), len(data)))
+                msg = codec.decode(data, expect=TipKinematics)
             except ProtocolError as exc:
-                bad += len(data)
+                with self._cond:
+                    self._bytes -= len(data)
                 self._log(f"ignored a malformed sample on {key} ({exc.field}): {exc}")
-        with self._cond:
-            self._bytes -= bad
-            for msg, n in decoded:
+                continue
+            n = len(data)
+            del data
+            with self._cond:
                 ident = (msg.window, msg.iteration)
                 old = self._items.pop(ident, None)
                 if old is not None:
@@ -279,7 +288,7 @@ class TipInbox:
                 self._lost.pop(ident, None)
                 while len(self._items) > TIP_BUFFER:
                     self._bytes -= self._items.popitem(last=False)[1][1]
-            self._evict()
+                self._evict()
 
     def wait(self, window: int, iteration: int, timeout: float, stop: threading.Event) -> TipKinematics:
         """The tip of (window, iteration): TimeoutError after ``timeout`` s or on ``stop``,

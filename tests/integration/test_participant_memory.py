@@ -11,8 +11,11 @@ on the rise is what the caps let it hold plus ``SLACK``:
   limit) is dropped by zenoh unread: without that limit it alone raises the peak 48 MiB.
 - 60 requests of 0.9 MiB behind a Step that waits for its tip: at most 4 MiB are held,
   the rest refused at once: rise < 4 MiB + 2 × 2 MiB + SLACK (54 MiB unbounded).
-- 200 valid 250 KB tips: at most 2 MiB buffered: rise < 2 MiB + 2 × 2 MiB + SLACK
-  (50 MB raw, 100 MB with the decoded copies, unbounded).
+- 200 valid 250 KB tips: at most 2 MiB buffered, raw or decoded (each copy made in
+  another thread's allocator arena, so up to twice that resident): rise < 2 × 2 MiB +
+  2 × 2 MiB + SLACK (50 MB raw, 100 MB with the decoded copies, unbounded). The
+  baseline is taken after 5 such tips: the first large samples cost a fixed ≈ 20 MiB
+  (measured the same after 5 and after 800), which no cap is about.
 
 ``SLACK`` (16 MiB) covers the allocator's arenas and one decoded request; the
 unbounded figures are several times the bounds, so each test fails without its cap.
@@ -96,9 +99,9 @@ def test_an_oversize_request_is_refused_unread_and_zenoh_drops_a_huge_one(castsi
     # queries on one link arrive in order: once this is answered the huge one has been seen
     ack = svc.request(Checkpoint(window=0), timeout=60)
     assert isinstance(ack, Ack), ack
-    assert huge.try_recv() is None  # a reply would have come before the Checkpoint's
     rise = _hwm(svc.pid) - base
     assert rise < 2 * ZENOH_LIMIT + SLACK, f"peak rose by {rise / MIB:.1f} MiB"
+    assert huge.try_recv() is None  # a reply would have come before the Checkpoint's
     assert svc.poll() is None, svc.log()
 
 
@@ -139,8 +142,7 @@ def test_tips_are_bounded_in_bytes_and_an_oversize_one_fails_its_step_at_once(ca
     assert len(valid) < TIP
     with svc.net.session.declare_publisher(keys.tip(svc.run), congestion_control=zenoh.CongestionControl.BLOCK,
                                            reliability=zenoh.Reliability.RELIABLE) as pub:
-        # warm-up: the first few large samples cost a fixed ≈ 20 MiB (a zenoh thread, allocator
-        # arenas: measured the same for 5 and 800 tips), which is not what the cap bounds
+        # warm-up: the first large samples cost a fixed ≈ 20 MiB (see the module doc)
         for k in range(5):
             pub.put(codec.encode(_tip(900 + k, 4400)))
         assert isinstance(svc.request(Checkpoint(window=0), timeout=60), Ack)  # the samples are in
@@ -156,7 +158,7 @@ def test_tips_are_bounded_in_bytes_and_an_oversize_one_fails_its_step_at_once(ca
         assert "--max-tip-bytes" in err.message and str(TIP) in err.message, err.message
         assert took < 60, took  # at once, not after --input-timeout (120 s)
         rise = _hwm(svc.pid) - base
-        assert rise < TIP_BUFFER + 2 * ZENOH_LIMIT + SLACK, f"peak rose by {rise / MIB:.1f} MiB"
+        assert rise < 2 * TIP_BUFFER + 2 * ZENOH_LIMIT + SLACK, f"peak rose by {rise / MIB:.1f} MiB"
         log = svc.log()
         assert "dropped a TipKinematics" in log and "window 0, iteration 0" in log, log[-2000:]
         # the rod's real tip for window 0: the Step goes through
