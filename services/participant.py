@@ -65,7 +65,7 @@ from castsim.protocol import codec, keys
 from castsim.protocol.codec import ERROR_CODES
 from castsim.protocol.errors import DecodeError, ProtocolError, VersionError
 from castsim.protocol.messages import (
-    Ack, Checkpoint, Configure, ErrorReply, Finish, Message, Restore, Step, TipKinematics,
+    Ack, Checkpoint, Configure, ErrorReply, Finish, Message, Restore, Step,
 )
 from castsim.protocol.state import state_time
 from castsim.protocol.session import (
