@@ -1,6 +1,6 @@
 """What a participant holds of its input, bounded in bytes.
 
-Three caps (`Limits`), each a flag of every participant service and an environment
+Four caps (`Limits`), each a flag of every participant service and an environment
 variable (the flag wins; sizes take ``KiB``/``MiB``/``GiB``):
 
 | cap | flag | environment | default | what needs it |
@@ -8,7 +8,7 @@ variable (the flag wins; sizes take ``KiB``/``MiB``/``GiB``):
 | one control request (payload + attachment) | ``--max-request-bytes`` | ``CASTSIM_MAX_REQUEST_BYTES`` | 8 MiB | the largest legal request of a built-in participant is the Restore of a 1000-element FE rod's state, 0.5 MB; a Configure is a few KB |
 | requests held (queued or being handled) | ``--max-queued-bytes`` | ``CASTSIM_MAX_QUEUED_BYTES`` | 32 MiB | the orchestrator has ≤ 3 Steps (≈ 200 B each) in flight per participant, and one Restore at a restart |
 | one TipKinematics sample (the line) | ``--max-tip-bytes`` | ``CASTSIM_MAX_TIP_BYTES`` | 1 MiB | the largest legal tip carries MAX_SUBSTEPS + 1 = 10 001 sub-step samples: 0.56 MB |
-| tips buffered (the line) | ``--max-tip-buffer-bytes`` | ``CASTSIM_MAX_TIP_BUFFER_BYTES`` | 32 MiB | the rod runs ahead by ≤ 2 credits of 20 windows: 40 tips, 22 MB of the largest ones (57 fit) |
+| tips buffered (the line) | ``--max-tip-buffer-bytes`` | ``CASTSIM_MAX_TIP_BUFFER_BYTES`` | 32 MiB | the rod runs ahead by ≤ 2 credits of 20 windows: 40 tips, 22 MB of the largest ones (59 fit) |
 
 Past a cap: a request over ``--max-request-bytes`` is answered at once, unread, with
 ErrorReply(``validation``, field ``request``), one that does not fit in
@@ -23,7 +23,8 @@ the same way.
 What the caps bound is the bytes held; the process's resident memory for them can be
 up to about twice that: a tip is copied out of zenoh by zenoh's thread and decoded by
 the main one, and the C allocator keeps per-thread arenas (measured, 200 tips of
-0.94 MB under a 64 MiB buffer cap: +136 MiB, +85 MiB before any was decoded).
+0.94 MB: +93 MiB under the default 32 MiB cap, +136 MiB under 64 MiB; +380 MiB before
+the byte cap).
 
 Zenoh itself reassembles a whole message before any callback sees it: a participant's
 session refuses larger ones than `Limits.message_bytes` (twice the largest per-message
