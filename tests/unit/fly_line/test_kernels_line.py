@@ -15,6 +15,7 @@ from castsim.services.fly_line.solver import (FlyLine, LineParams, LineState, No
                                               bending_line)
 
 REL = 1e-10
+EPS = float(np.finfo(float).eps)
 if os.environ.get("CASTSIM_KERNELS", "").strip().lower() == "numpy":
     pytest.skip("CASTSIM_KERNELS=numpy: the compiled kernels are not under test", allow_module_level=True)
 # otherwise a missing extension (not built at install) fails these tests: CI builds it
@@ -172,7 +173,13 @@ def test_implicit_and_adaptive_integrators_use_the_compiled_rhs(monkeypatch):
 def test_the_banded_newton_solve_equals_the_dense_newton_matrix(monkeypatch, fly, clamp):
     """_chain_c.newton_solve (the Newton matrix M + cb K as a band of the hinge forces,
     O(n)) against numpy's dense (M + cb K)⁻¹ (M r2 − g K r1) on random bent states, with
-    and without the fly's mass and a clamped root."""
+    and without the fly's mass and a clamped root.
+
+    The bound is the system's conditioning, not a machine's roundoff: both solves are
+    backward stable (Gaussian elimination / Cholesky, |δA| ≤ γ_n |L||U|: a normwise
+    backward error η = ‖A x̂ − b‖ / (‖A‖‖x̂‖ + ‖b‖) of at most n ε), so each solution is
+    within κ∞(A) η of the exact one (Higham, Accuracy and Stability, Thm 7.2) and the two
+    within 2 n ε κ∞(A) of each other. A wrong band or right-hand side gives an η of order 1."""
     from castsim.services.fly_line.solver import _chain_c
 
     p = bending_line(30, eta=0.05, fly=fly)
@@ -190,7 +197,13 @@ def test_the_banded_newton_solve_equals_the_dense_newton_matrix(monkeypatch, fly
         want = np.linalg.solve(M + cb * K, M @ r2 - g * (K @ r1))
         got = np.empty(n)
         assert _chain_c.newton_solve(fast._kc, phi, cb, g, r1, r2, got) == 0
-        assert np.abs(got - want).max() <= 1e-9 * np.abs(want).max(), np.abs(got - want).max()
+        A, b = M + cb * K, M @ r2 - g * (K @ r1)
+        norm_A = float(np.abs(A).sum(axis=1).max())
+        kappa = norm_A * float(np.abs(np.linalg.inv(A)).sum(axis=1).max())
+        eta = float(np.abs(A @ got - b).max()) / (norm_A * float(np.abs(got).max()) + float(np.abs(b).max()))
+        assert eta <= n * EPS, eta / EPS  # the band solve is backward stable for M + cb K
+        err = float(np.abs(got - want).max())
+        assert err <= 2 * n * EPS * kappa * float(np.abs(want).max()), (err, kappa)
 
 
 @pytest.mark.parametrize("integ", ["sdirk2", "sdirk3", "midpoint"])
