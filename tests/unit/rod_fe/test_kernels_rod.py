@@ -156,7 +156,12 @@ def test_the_kernel_checks_its_arrays(monkeypatch):
 def test_a_checkpoint_crosses_between_the_kernels(monkeypatch):
     """The factorized tangent in RodState (LAPACK's band LU and 0-based pivots) has one
     format: a numpy-made checkpoint continues in the compiled solver as in the numpy one,
-    with the same reuse of that tangent, and back."""
+    with the same reuse of that tangent, and back.
+
+    The tip's position and velocity agree within 3 steps of `_per_step_bound` (the same
+    conditioning argument as the cast above). Both continue on the checkpoint's tangent
+    (Newton contracts by far more than TANGENT_RATIO here, 2 iterations a step), so the
+    factor each ends with is a copy of the checkpoint's: bit for bit, by construction."""
     beam = Beam.from_tubes(paper_rod_sections(), 12)
     make = lambda: RodDynamics(beam, RobsonDrive(), integrator=GeneralizedAlpha(0.9), t0=0.05)  # noqa: E731
     ref, fast = both(monkeypatch, make)
@@ -164,12 +169,16 @@ def test_a_checkpoint_crosses_between_the_kernels(monkeypatch):
         src.advance(src.t + 1e-3, 3)
         cp = src.checkpoint()
         assert cp.tangent is not None and cp.tangent[0].shape == (16, src.model.N - 3)
+        bound = 3 * _per_step_bound(src, TipLoad(src.t, src.t + 1e-3, np.zeros(2), np.zeros(2)), 1e-3 / 3)
         a = src.advance(src.t + 1e-3, 3)
         iters = src.last_newton_iterations
         dst.restore(cp)
         b = dst.advance(dst.t + 1e-3, 3)
         assert dst.last_newton_iterations == iters
-        close([s.pos for s in a], [s.pos for s in b])
-        close([s.vel for s in a], [s.vel for s in b])
-        lu_a, lu_b = src.checkpoint().tangent[0], dst.checkpoint().tangent[0]
-        close(lu_a, lu_b, 1e-8)
+        for what, i in (("pos", 0), ("vel", 1)):
+            x, y = (np.array([getattr(s, what) for s in r]) for r in (a, b))
+            assert float(np.abs(x - y).max()) <= bound[i], (what, float(np.abs(x - y).max()), bound[i])
+            assert bound[i] < 1e-4 * float(np.abs(x).max()), what  # a bound that still tests something
+        for rod in (src, dst):
+            lu, piv = rod.checkpoint().tangent[:2]
+            assert np.array_equal(lu, cp.tangent[0]) and np.array_equal(piv, cp.tangent[1])
