@@ -97,8 +97,15 @@ def test_linearization_matches_finite_differences_of_the_accelerations(rng=np.ra
 
 
 def test_full_and_bending_newton_matrices_give_the_same_steps():
+    """The two Newton matrices solve the same stage equations and stop at a stage
+    residual ≤ newton_tol rad (the iteration keeps the stiff part exactly, so that is the
+    stage's error to first order): each step's φ is within newton_tol of the exact step
+    in either, the two within 2 newton_tol, and the L-stable steps add these at most
+    linearly over the run's steps. The bound comes from newton_tol, not from a run."""
     p = bending_line()
-    a = run(p, 0.1, integrator="sdirk2", dt=5e-4, newton_tol=1e-11, newton_max_iter=20)
-    b = run(p, 0.1, integrator="sdirk2", dt=5e-4, newton_tol=1e-11, newton_max_iter=20, newton_matrix="full")
-    assert np.abs(a[1].phi - b[1].phi).max() < 1e-8
+    T, dt, tol = 0.1, 5e-4, 1e-11
+    a = run(p, T, integrator="sdirk2", dt=dt, newton_tol=tol, newton_max_iter=20)
+    b = run(p, T, integrator="sdirk2", dt=dt, newton_tol=tol, newton_max_iter=20, newton_matrix="full")
+    assert a[0].n_halved == b[0].n_halved == 0  # the same steps of dt
+    assert np.abs(a[1].phi - b[1].phi).max() <= 2 * tol * round(T / dt)
     assert b[0].n_newton < a[0].n_newton
