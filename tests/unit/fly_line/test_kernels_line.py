@@ -15,7 +15,6 @@ from castsim.services.fly_line.solver import (FlyLine, LineParams, LineState, No
                                               bending_line)
 
 REL = 1e-10
-EPS = float(np.finfo(float).eps)
 if os.environ.get("CASTSIM_KERNELS", "").strip().lower() == "numpy":
     pytest.skip("CASTSIM_KERNELS=numpy: the compiled kernels are not under test", allow_module_level=True)
 # otherwise a missing extension (not built at install) fails these tests: CI builds it
@@ -37,6 +36,122 @@ def close(a, b, rel=REL):
     assert float(np.abs(a - b).max()) <= rel * scale, (a, b)
 
 
+# ------------------------------------------------------------------ roundoff bounds
+# The two kernels evaluate the same formulas in another order (and C's libm for numpy's
+# exp/log), so they differ by roundoff; how far that moves a result is the problem's
+# conditioning, bounded here from the documented error of each operation (Higham,
+# Accuracy and Stability of Numerical Algorithms, 2nd ed.) -- not from what one machine
+# printed. Each bound is twice one kernel's: either may err. Every term of a formula
+# (a few flops, an exp or log of a few ulp) is taken to ≤ TERM relative error.
+EPS = float(np.finfo(float).eps)
+TERM = 32 * EPS
+GAMMA4 = 4 * EPS / (1 - 4 * EPS)
+
+
+class _Hinges:
+    """The hinge-force system B f = r at angles φ (B SPD, 3 bands: `_setup_band`), for
+    componentwise bounds of its band-Cholesky solve: the computed f solves
+    (B + δB) f = r + δr with |δB| ≤ γ_4 |Rᵀ||R| (Thm 10.3), so
+    |δf| ≤ |B⁻¹| (γ_4 |Rᵀ||R| |f| + |δr|)."""
+
+    def __init__(self, line, phi):
+        ab = line._band(np.exp(1j * phi))
+        N = ab.shape[1]
+        B = np.zeros((N, N))
+        for j in range(N):
+            for i in range(max(0, j - 3), j + 1):
+                B[i, j] = B[j, i] = ab[3 + i - j, j]
+        self.B = B
+        self.inv = np.abs(np.linalg.inv(B))
+        self.Rt = np.abs(np.linalg.cholesky(B))
+
+    def solve_bound(self, f, r_abs):
+        """|δf| (real components) for the solution f and the right-hand side's |δr|."""
+        fa = np.abs(np.asarray(f, float))
+        return self.inv @ (GAMMA4 * (self.Rt @ (self.Rt.T @ fa)) + r_abs)
+
+
+def _eval_bound(line, phi, dphi, vt: complex, at: complex) -> dict:
+    """Bounds on how far the kernels' right-hand side at one state differs by roundoff:
+    φ̈ (per element), f_0 (N), the air power and the dampers' power (W). ``line`` is a
+    numpy, banded FlyLine used only as a probe. f comes from the hinge solve (`_Hinges`)
+    with each term of r to TERM; φ̈_i = −kφ_i Im(ē_i (f_i + f_i+1)) + τ_i/J_i; the powers
+    are sums of terms of one sign (≤ 0), so to (TERM + n ε) of themselves."""
+    n = line._n
+    z, hd, vc = line._kin(phi, dphi, vt)
+    with np.errstate(divide="ignore"):
+        G, p_air = line._neg_air_forces(z, vc) if line._air else (np.zeros(n, complex), 0.0)
+    tau, p_bend = line._bending(phi, dphi) if line._bend else (None, 0.0)
+    ffly = 0j
+    if line._kfly > 0.0:
+        vf = complex(vc[-1] + hd[-1])
+        ffly = -line._kfly * abs(vf) * vf
+    ddphi, f0 = line._solve_banded(z, hd, dphi, G, at, tau, ffly)
+    f = line._f_last
+    # |r| term by term, as `_solve_banded` forms it
+    a = np.abs(G * line._ninvm) + np.abs(hd * dphi) + (0.0 if tau is None else np.abs(line._kphi * tau))
+    r = np.zeros(line._nh)
+    r[0] = abs(at) + abs(line._g)
+    if line._fly:
+        r[1:] += a
+        r[:n] += a
+        r[n] += abs(ffly) / line._mf
+    else:
+        r[1:] += a[:-1]
+        r += a
+    df = _Hinges(line, phi).solve_bound(f.view(np.float64), TERM * np.repeat(r, 2))
+    dfc = np.hypot(df[0::2], df[1::2])  # per hinge, complex
+    pair = dfc[:n] + (dfc[1:] if line._fly else np.r_[dfc[1:], 0.0])
+    d_acc = line._kphi * pair + TERM * np.abs(ddphi)
+    return {"acc": 2 * d_acc, "f0": 2 * float(dfc[0]),
+            "p_air": 2 * (TERM + n * EPS) * abs(p_air), "p_bend": 2 * (TERM + n * EPS) * abs(p_bend)}
+
+
+def _jacobian_bound(line, phi) -> float:
+    """The interface Jacobian is −(the first 2×2 block of B⁻¹) (`tip_jacobian`): the
+    solve's componentwise bound on its columns, symmetrized, plus its own rounding."""
+    h = _Hinges(line, phi)
+    E = np.zeros((h.B.shape[0], 2))
+    E[0, 0] = E[1, 1] = 1.0
+    X = np.linalg.solve(h.B, E)
+    d = max(float(h.solve_bound(X[:, k], np.zeros(len(E)))[:2].max()) for k in range(2))
+    return 2 * (d + EPS * float(np.abs(X[:2]).max()))
+
+
+def _velocity_bound(line, dphi, vt) -> tuple:
+    """Centre velocities v_i = v_t + Σ_{k<i} L_k φ̇_k e⊥_k + ½ L_i φ̇_i e⊥_i and the fly's:
+    sums of up to n + 1 terms of TERM each, so (TERM + (n + 1) ε) Σ |terms|."""
+    terms = np.r_[abs(complex(*vt)), np.cumsum(line._L * np.abs(dphi))]
+    c = 2 * (TERM + (line._n + 1) * EPS)
+    return c * terms[1:] + c * terms[0], c * float(terms[-1] + terms[0])
+
+
+def _energy_bound(line, st, pos, vt) -> np.ndarray:
+    """Kinetic Σ ½ m |v|² + ½ J φ̇² (terms ≥ 0): δT ≤ Σ m |v| δv + (TERM + n ε) T; potential
+    g Σ m y: δV ≤ g Σ m δy + (TERM + n ε) g Σ m |y|, δy as δv with L for L φ̇."""
+    dv, dvf = _velocity_bound(line, st.dphi, vt)
+    vc = np.abs(line._kin(st.phi, st.dphi, complex(*vt))[2])
+    T, V = line.energies(st, pos, vt)
+    dy, dyf = _velocity_bound(line, np.ones(line._n), pos)
+    y = np.abs(line.element_centres(st, pos)[:, 1])
+    c = 2 * (TERM + (line._n + 2) * EPS)
+    g = line.params.g
+    mf = line._mf if line._fly else 0.0
+    vf = float(np.linalg.norm(line.fly_velocity(st, vt)))
+    dT = float(line._m @ (vc * dv)) + mf * vf * dvf + c * T
+    dV = g * float(line._m @ dy) + g * mf * dyf + c * g * (float(line._m @ y) + mf * (abs(pos[1]) + float(line._L.sum())))
+    return np.array([dT, dV])
+
+
+def _assert_within(a, b, bound, what=""):
+    """|a − b| ≤ bound (elementwise, broadcast), and the bound below 1e-6 of a's scale: a
+    bound that still tests something."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    err = np.abs(a - b)
+    assert np.all(err <= bound), (what, float(np.max(err - bound)), float(np.max(err)), float(np.max(bound)))
+    assert float(np.max(bound)) <= 1e-6 * max(float(np.abs(a).max()), 1e-300), (what, float(np.max(bound)))
+
+
 MESHES = {
     "bending-30": lambda: bending_line(30),
     "bending-120": lambda: bending_line(120),
@@ -51,27 +166,104 @@ MESHES = {
 }
 
 
+def _power_gradients(line, phi, dphi, vt: complex, at: complex) -> np.ndarray:
+    """(2, 3): ‖∂/∂φ‖₁ and ‖∂/∂φ̇‖₁ of (f_0, P_air, P_bend) at a state, by central
+    differences of the probe's right-hand side (a derivative of the problem, the step
+    1e-7 far above roundoff): how a state's difference moves the powers, to first order."""
+    out = np.zeros((2, 3))
+    for row, x in enumerate((phi, dphi)):
+        for i in range(len(x)):
+            vals = []
+            for s in (1.0, -1.0):
+                y = np.array(x, float)
+                y[i] += s * 1e-7
+                _, f0, pa, pb = line._core(y, dphi, at, vt) if row == 0 else line._core(phi, y, at, vt)
+                vals.append(np.array([f0.real, f0.imag, pa, pb]))
+            d = np.abs(vals[0] - vals[1]) / 2e-7
+            out[row] += [math.hypot(d[0], d[1]), d[2], d[3]]
+    return out
+
+
+class _Rk4Bound:
+    """How far two RK4 runs whose right-hand sides differ by roundoff can drift apart:
+    per step, φ̇ moves by h δφ̈ and φ by h²/2 δφ̈ + h (φ̇'s drift so far), each also by
+    the update's rounding (2 ε |y|); the works by h (δP at the state + ∇P · the state's
+    drift). RK4 within its stability region does not amplify a perturbation of the
+    oscillating modes (|R(hλ)| ≤ 1), so these add at most linearly, as for the rod. The
+    right-hand side's bounds are the larger of those at a window's two ends."""
+
+    def __init__(self, probe):
+        self.probe = probe
+        self.E = dict(phi=0.0, dphi=0.0, work_tip=0.0, work_air=0.0, work_bend=0.0)
+
+    def window(self, s0, s1, tip, steps: int) -> dict:
+        h = (s1.t - s0.t) / steps  # (split steps are shorter: Σ h is the window)
+        acc = f0 = pa = pb = v = 0.0
+        grad = np.zeros((2, 3))
+        for s in (s0, s1):
+            _, vt, at = tip(s.t)
+            vt, at = complex(*vt), complex(*at)
+            b = _eval_bound(self.probe, s.phi, s.dphi, vt, at)
+            acc, f0 = max(acc, float(b["acc"].max())), max(f0, b["f0"])
+            pa, pb, v = max(pa, b["p_air"]), max(pb, b["p_bend"]), max(v, abs(vt))
+            grad = np.maximum(grad, _power_gradients(self.probe, s.phi, s.dphi, vt, at))
+        E = self.E
+        for _ in range(steps):
+            drift = np.array([E["phi"], E["dphi"]])
+            E["phi"] += h * h / 2 * acc + h * E["dphi"] + 2 * EPS * float(np.abs(s1.phi).max())
+            E["dphi"] += h * acc + 2 * EPS * float(np.abs(s1.dphi).max())
+            E["work_tip"] += h * v * (f0 + grad[:, 0] @ drift) + 2 * EPS * abs(s1.work_tip)
+            E["work_air"] += h * (pa + grad[:, 1] @ drift) + 2 * EPS * abs(s1.work_air)
+            E["work_bend"] += h * (pb + grad[:, 2] @ drift) + 2 * EPS * abs(s1.work_bend)
+        return E
+
+
+def _states_agree(a, b, E: dict, what=""):
+    for k in ("phi", "dphi", "work_tip", "work_air", "work_bend"):
+        _assert_within(getattr(a, k), getattr(b, k), E[k], f"{what}{k}")
+
+
+def _outputs_agree(probe, ref, fast, st, pos, vt, at):
+    """Everything the adapter takes from the line at one state, by both kernels, within
+    the roundoff bounds above."""
+    b = _eval_bound(probe, st.phi, st.dphi, complex(*vt), complex(*at))
+    x, y = ref._eval(st, vt, at), fast._eval(st, vt, at)
+    _assert_within(x[0], y[0], b["acc"], "φ̈")
+    _assert_within([x[1].real, x[1].imag], [y[1].real, y[1].imag], b["f0"], "f_0")
+    _assert_within(x[2], y[2], b["p_air"], "air power (fly included)")
+    _assert_within(x[3], y[3], b["p_bend"], "dampers' power")
+    _assert_within(ref.tip_force(st, pos, vt, at), fast.tip_force(st, pos, vt, at), b["f0"], "tip force")
+    _assert_within(ref.tip_jacobian(st, pos, vt), fast.tip_jacobian(st, pos, vt), _jacobian_bound(probe, st.phi),
+                   "tip Jacobian")
+    _assert_within(ref.energies(st, pos, vt), fast.energies(st, pos, vt), _energy_bound(probe, st, pos, vt), "energies")
+    dv, dvf = _velocity_bound(probe, st.dphi, vt)
+    _assert_within(ref.element_velocities(st, vt), fast.element_velocities(st, vt), dv[:, None], "centre velocities")
+    _assert_within(ref.fly_velocity(st, vt), fast.fly_velocity(st, vt), dvf, "fly velocity")
+    return x
+
+
+def _probe(monkeypatch, p):
+    monkeypatch.setenv("CASTSIM_KERNELS", "numpy")
+    probe = FlyLine(p, method="banded")
+    monkeypatch.setenv("CASTSIM_KERNELS", "compiled")
+    return probe
+
+
 @pytest.mark.parametrize("name", sorted(MESHES))
 def test_rhs_tip_force_powers_and_jacobian_agree_on_random_states(monkeypatch, name):
+    """Within the roundoff bounds each evaluation's conditioning sets (`_eval_bound`,
+    `_jacobian_bound`, `_velocity_bound`, `_energy_bound`)."""
     p = MESHES[name]()
     ref, fast = pair(monkeypatch, p)
+    probe = _probe(monkeypatch, p)
     rng = np.random.default_rng(len(name))
     for _ in range(4):
         st = LineState(0.0, rng.uniform(-4, 4, p.n), rng.normal(0, 30, p.n))
         at, vt = rng.normal(0, 80, 2), rng.normal(0, 15, 2)
-        a, b = ref._eval(st, vt, at), fast._eval(st, vt, at)
-        close(a[0], b[0])  # φ̈
-        close([a[1].real, a[1].imag], [b[1].real, b[1].imag])  # f_0
-        close(a[2], b[2])  # air power (fly included)
-        close(a[3], b[3])  # dampers' power
-        close(ref.tip_jacobian(st, 0, vt), fast.tip_jacobian(st, 0, vt))
-        pos = rng.normal(0, 2, 2)
-        close(ref.energies(st, pos, vt), fast.energies(st, pos, vt))
-        close(ref.element_velocities(st, vt), fast.element_velocities(st, vt))
-        close(ref.fly_velocity(st, vt), fast.fly_velocity(st, vt))
+        a = _outputs_agree(probe, ref, fast, st, rng.normal(0, 2, 2), vt, at)
     if p.air and p.rho_air > 0:
         assert a[2] < 0.0  # the air does take power: the comparison is not of zeros
-    assert ref.n_rhs == fast.n_rhs == 4
+    assert ref.n_rhs == fast.n_rhs == 8  # _eval and tip_force, 4 states
 
 
 def tip_motion(t0, t1, m=6):
@@ -91,22 +283,18 @@ def tip_motion(t0, t1, m=6):
 ])
 def test_a_sequence_of_windows_agrees_with_the_numpy_reference(monkeypatch, params, dt, tip_tol):
     """What the line adapter computes per window (state, works, tip force, Jacobian,
-    energies) over 4 windows of 1 ms."""
+    energies) over 4 windows of 1 ms: the states within the drift `_Rk4Bound` allows,
+    the outputs at a state within the bounds of one evaluation."""
     p = params()
     ref, fast = pair(monkeypatch, p, dt=dt, tip_tol=tip_tol)
+    drift = _Rk4Bound(_probe(monkeypatch, p))
     sa = sb = LineState.straight(p.n, angle=2.5)
     for k in range(4):
         traj, pos, vel, acc = tip_motion(1e-3 * k, 1e-3 * (k + 1))
+        s0, rhs0 = sa, ref.n_rhs
         sa, sb = ref.advance(sa, traj.t_end, traj), fast.advance(sb, traj.t_end, traj)
-        close(sa.phi, sb.phi)
-        close(sa.dphi, sb.dphi)
-        for w in ("work_tip", "work_air", "work_bend"):
-            close(getattr(sa, w), getattr(sb, w))
-        close(ref.tip_force(sa, pos, vel, acc), fast.tip_force(sb, pos, vel, acc))
-        close(ref.tip_jacobian(sa, pos, vel), fast.tip_jacobian(sb, pos, vel))
-        close(ref.energies(sa, pos, vel), fast.energies(sb, pos, vel))
-        close(ref.element_velocities(sa, vel), fast.element_velocities(sb, vel))
-        close(ref.fly_velocity(sa, vel), fast.fly_velocity(sb, vel))
+        _states_agree(sa, sb, drift.window(s0, sa, traj, (ref.n_rhs - rhs0) // 4))
+        _outputs_agree(drift.probe, ref, fast, sa, pos, vel, acc)
     assert abs(sa.work_tip) > 0 and sa.t == sb.t == pytest.approx(4e-3)
     assert ref.n_rhs == fast.n_rhs and ref.n_split == fast.n_split
     if tip_tol is not None:
@@ -115,18 +303,18 @@ def test_a_sequence_of_windows_agrees_with_the_numpy_reference(monkeypatch, para
 
 def test_a_window_over_the_rigid_rod_s_stop_agrees(monkeypatch):
     """A plain callable tip (no ``rates``, no knots) with a breakpoint (the drive's stop
-    t2, where the tip acceleration jumps) inside the window: steps land on it."""
+    t2, where the tip acceleration jumps) inside the window: steps land on it. Within
+    the drift `_Rk4Bound` allows."""
     from castsim.services.rigid_rod.kinematics import RigidRod
 
     rod = RigidRod()
     (t2,) = rod.breakpoints
     p = bending_line(40)
     ref, fast = pair(monkeypatch, p, dt=3e-5)
+    drift = _Rk4Bound(_probe(monkeypatch, p))
     s0 = LineState.straight(p.n, angle=2.5, t=t2 - 1.01e-3)
     sa, sb = ref.advance(s0, t2 + 1e-3, rod), fast.advance(s0, t2 + 1e-3, rod)
-    close(sa.phi, sb.phi)
-    close(sa.dphi, sb.dphi)
-    close([sa.work_tip, sa.work_air, sa.work_bend], [sb.work_tip, sb.work_air, sb.work_bend])
+    _states_agree(sa, sb, drift.window(s0, sa, rod, ref.n_rhs // 4))
     assert ref.n_steps == fast.n_steps and ref.n_rhs == fast.n_rhs
     assert abs(sa.work_tip) > 0
 
