@@ -1,6 +1,7 @@
 """The compiled line kernels (_chain_c) against the numpy reference (chain.py): the
 right-hand side, tip force, powers and interface Jacobian on random states, and whole
-window sequences, agree to 1e-10; the selection (CASTSIM_KERNELS) and the fallback."""
+window sequences, agree within the roundoff bounds their conditioning sets (see "roundoff
+bounds" below); the selection (CASTSIM_KERNELS) and the fallback."""
 import dataclasses
 import math
 import os
@@ -14,7 +15,6 @@ import pytest
 from castsim.services.fly_line.solver import (FlyLine, LineParams, LineState, NonFiniteState, TipTrajectory,
                                               bending_line)
 
-REL = 1e-10
 if os.environ.get("CASTSIM_KERNELS", "").strip().lower() == "numpy":
     pytest.skip("CASTSIM_KERNELS=numpy: the compiled kernels are not under test", allow_module_level=True)
 # otherwise a missing extension (not built at install) fails these tests: CI builds it
@@ -28,12 +28,6 @@ def pair(monkeypatch, params, **kw):
     fast = FlyLine(params, **kw)
     assert (ref.kernels, fast.kernels) == ("numpy", "compiled")
     return ref, fast
-
-
-def close(a, b, rel=REL):
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    scale = max(float(np.abs(a).max()), 1e-300)
-    assert float(np.abs(a - b).max()) <= rel * scale, (a, b)
 
 
 # ------------------------------------------------------------------ roundoff bounds
@@ -103,7 +97,7 @@ def _eval_bound(line, phi, dphi, vt: complex, at: complex) -> dict:
     dfc = np.hypot(df[0::2], df[1::2])  # per hinge, complex
     pair = dfc[:n] + (dfc[1:] if line._fly else np.r_[dfc[1:], 0.0])
     d_acc = line._kphi * pair + TERM * np.abs(ddphi)
-    return {"acc": 2 * d_acc, "f0": 2 * float(dfc[0]),
+    return {"acc": 2 * d_acc, "f0": 2 * float(dfc[0]), "ddphi": float(np.abs(ddphi).max()),
             "p_air": 2 * (TERM + n * EPS) * abs(p_air), "p_bend": 2 * (TERM + n * EPS) * abs(p_bend)}
 
 
@@ -139,7 +133,8 @@ def _energy_bound(line, st, pos, vt) -> np.ndarray:
     mf = line._mf if line._fly else 0.0
     vf = float(np.linalg.norm(line.fly_velocity(st, vt)))
     dT = float(line._m @ (vc * dv)) + mf * vf * dvf + c * T
-    dV = g * float(line._m @ dy) + g * mf * dyf + c * g * (float(line._m @ y) + mf * (abs(pos[1]) + float(line._L.sum())))
+    y_fly = abs(pos[1]) + float(line._L.sum())  # |y| of the fly at most
+    dV = g * float(line._m @ dy) + g * mf * dyf + c * g * (float(line._m @ y) + mf * y_fly)
     return np.array([dT, dV])
 
 
@@ -184,38 +179,85 @@ def _power_gradients(line, phi, dphi, vt: complex, at: complex) -> np.ndarray:
     return out
 
 
-class _Rk4Bound:
-    """How far two RK4 runs whose right-hand sides differ by roundoff can drift apart:
-    per step, φ̇ moves by h δφ̈ and φ by h²/2 δφ̈ + h (φ̇'s drift so far), each also by
-    the update's rounding (2 ε |y|); the works by h (δP at the state + ∇P · the state's
-    drift). RK4 within its stability region does not amplify a perturbation of the
-    oscillating modes (|R(hλ)| ≤ 1), so these add at most linearly, as for the rod. The
-    right-hand side's bounds are the larger of those at a window's two ends."""
+class _Drift:
+    """How far two runs whose right-hand sides differ by roundoff can drift apart.
 
-    def __init__(self, probe):
+    RK4: per step φ̇ moves by h δφ̈ and φ by h²/2 δφ̈ + h (φ̇'s drift so far), each also by
+    the update's rounding (2 ε |y|); the works by h (δP at the state + ∇P · the state's
+    drift). An implicit step (``tol``: newton_tol; A, b its tableau) also stops each
+    stage at a residual r with |r_φ| ≤ tol, |r_φ̇| ≤ tol/h: the step's hF = A⁻¹(Y − y − r)
+    makes y_new = y + bᵀA⁻¹(δY − r), and the stage error δY = (I − A⊗hJ)⁻¹ r is ≤ |r|
+    for the modes the A-stable step damps, so a step moves by ≤ 2 ‖bᵀA⁻¹‖₁ tol (per
+    kernel) in φ, tol/h in φ̇, and the works by h Σ|b_i| ∇P · that. The steps do not
+    amplify a perturbation (RK4 in its stability region, the implicit ones A-stable), so
+    these add at most linearly, as for the rod. The right-hand side's bounds are the
+    larger of those at a window's two ends."""
+
+    def __init__(self, probe, tol=None, tableau=None):
         self.probe = probe
         self.E = dict(phi=0.0, dphi=0.0, work_tip=0.0, work_air=0.0, work_bend=0.0)
+        self.tol, self.c_step, self.c_work = tol, 0.0, 1.0
+        if tol is not None:
+            rows, b, _ = tableau  # A's rows, lower triangular, the diagonal last
+            A = np.zeros((len(b), len(b)))
+            for i, row in enumerate(rows):
+                A[i, :len(row)] = row
+            b = np.array(b, float)
+            self.c_step = 2 * 2 * float(np.abs(np.linalg.solve(A.T, b)).sum())  # both kernels
+            self.gamma = float(A[0, 0])
+            self.c_work = float(np.abs(b).sum())
 
-    def window(self, s0, s1, tip, steps: int) -> dict:
-        h = (s1.t - s0.t) / steps  # (split steps are shorter: Σ h is the window)
-        acc = f0 = pa = pb = v = 0.0
+    def window(self, s0, s1, tip, steps: int, h_min: float | None = None, iterations: int | None = None,
+               dt: float | None = None) -> dict:
+        """Add ``steps`` steps from s0 to s1 (``h_min``: the shortest, when halved).
+        ``iterations``: the Newton iterations both kernels took over them (asserted
+        equal), steps of at most ``dt``: then the two ran the same iterations, each
+        iterate moved only by its roundoff (the right-hand side's hγ δφ̈, and the Newton
+        solve's n ε κ∞(N) times a correction ≤ h |φ̈|, N = M + (hγη + (hγ)²) K), which the
+        converging iteration does not amplify; the smaller of that and the tol bound."""
+        h = (s1.t - s0.t) / steps  # (split or halved steps are shorter: Σ h is the window)
+        hs = h if h_min is None else h_min
+        acc = f0 = pa = pb = v = ddphi = 0.0
         grad = np.zeros((2, 3))
         for s in (s0, s1):
             _, vt, at = tip(s.t)
             vt, at = complex(*vt), complex(*at)
             b = _eval_bound(self.probe, s.phi, s.dphi, vt, at)
+            ddphi = max(ddphi, b["ddphi"])
             acc, f0 = max(acc, float(b["acc"].max())), max(f0, b["f0"])
             pa, pb, v = max(pa, b["p_air"]), max(pb, b["p_bend"]), max(v, abs(vt))
             grad = np.maximum(grad, _power_gradients(self.probe, s.phi, s.dphi, vt, at))
+        step = np.zeros(2)  # (φ, φ̇) a step moves by beyond the right-hand side's roundoff
+        stage = np.zeros(2)  # a stage value's difference between the kernels
+        if self.tol is not None:
+            stage = 2 * self.tol * np.array([1.0, 1.0 / hs])  # both kernels
+            step = self.c_step * self.tol * np.array([1.0, 1.0 / hs])
+        if iterations is not None:
+            p = self.probe
+            z = np.exp(1j * s1.phi)
+            g = self.gamma * dt
+            Nm = p._mass_matrix(z.real, z.imag) + (g * p.params.eta + g * g) * p._Kb
+            kappa = float(np.abs(Nm).sum(axis=1).max()) * float(np.abs(np.linalg.inv(Nm)).sum(axis=1).max())
+            per_it = g * acc + 2 * p._n * EPS * kappa * dt * ddphi  # φ̇, both kernels
+            it = np.array([g * per_it + 2 * EPS * float(np.abs(s1.phi).max()), per_it]) * iterations
+            step = np.minimum(step, it / steps) if self.tol is not None else it / steps
+            stage = np.minimum(stage, it) if self.tol is not None else it
         E = self.E
         for _ in range(steps):
-            drift = np.array([E["phi"], E["dphi"]])
-            E["phi"] += h * h / 2 * acc + h * E["dphi"] + 2 * EPS * float(np.abs(s1.phi).max())
-            E["dphi"] += h * acc + 2 * EPS * float(np.abs(s1.dphi).max())
-            E["work_tip"] += h * v * (f0 + grad[:, 0] @ drift) + 2 * EPS * abs(s1.work_tip)
-            E["work_air"] += h * (pa + grad[:, 1] @ drift) + 2 * EPS * abs(s1.work_air)
-            E["work_bend"] += h * (pb + grad[:, 2] @ drift) + 2 * EPS * abs(s1.work_bend)
+            drift = np.array([E["phi"], E["dphi"]]) + stage
+            E["phi"] += h * h / 2 * acc + h * E["dphi"] + 2 * EPS * float(np.abs(s1.phi).max()) + step[0]
+            E["dphi"] += h * acc + 2 * EPS * float(np.abs(s1.dphi).max()) + step[1]
+            cw = h * self.c_work
+            E["work_tip"] += cw * v * (f0 + grad[:, 0] @ drift) + 2 * EPS * abs(s1.work_tip)
+            E["work_air"] += cw * (pa + grad[:, 1] @ drift) + 2 * EPS * abs(s1.work_air)
+            E["work_bend"] += cw * (pb + grad[:, 2] @ drift) + 2 * EPS * abs(s1.work_bend)
         return E
+
+    def fly_speed(self, s, vt) -> float:
+        """The fly's speed moves by at most |δv_fly| ≤ Σ L (δφ̇ + |φ̇| δφ) (+ rounding)."""
+        L = self.probe._L
+        return float(L.sum()) * (self.E["dphi"] + float(np.abs(s.dphi).max()) * self.E["phi"]) + \
+            _velocity_bound(self.probe, s.dphi, vt)[1]
 
 
 def _states_agree(a, b, E: dict, what=""):
@@ -283,11 +325,11 @@ def tip_motion(t0, t1, m=6):
 ])
 def test_a_sequence_of_windows_agrees_with_the_numpy_reference(monkeypatch, params, dt, tip_tol):
     """What the line adapter computes per window (state, works, tip force, Jacobian,
-    energies) over 4 windows of 1 ms: the states within the drift `_Rk4Bound` allows,
+    energies) over 4 windows of 1 ms: the states within the drift `_Drift` allows,
     the outputs at a state within the bounds of one evaluation."""
     p = params()
     ref, fast = pair(monkeypatch, p, dt=dt, tip_tol=tip_tol)
-    drift = _Rk4Bound(_probe(monkeypatch, p))
+    drift = _Drift(_probe(monkeypatch, p))
     sa = sb = LineState.straight(p.n, angle=2.5)
     for k in range(4):
         traj, pos, vel, acc = tip_motion(1e-3 * k, 1e-3 * (k + 1))
@@ -304,14 +346,14 @@ def test_a_sequence_of_windows_agrees_with_the_numpy_reference(monkeypatch, para
 def test_a_window_over_the_rigid_rod_s_stop_agrees(monkeypatch):
     """A plain callable tip (no ``rates``, no knots) with a breakpoint (the drive's stop
     t2, where the tip acceleration jumps) inside the window: steps land on it. Within
-    the drift `_Rk4Bound` allows."""
+    the drift `_Drift` allows."""
     from castsim.services.rigid_rod.kinematics import RigidRod
 
     rod = RigidRod()
     (t2,) = rod.breakpoints
     p = bending_line(40)
     ref, fast = pair(monkeypatch, p, dt=3e-5)
-    drift = _Rk4Bound(_probe(monkeypatch, p))
+    drift = _Drift(_probe(monkeypatch, p))
     s0 = LineState.straight(p.n, angle=2.5, t=t2 - 1.01e-3)
     sa, sb = ref.advance(s0, t2 + 1e-3, rod), fast.advance(s0, t2 + 1e-3, rod)
     _states_agree(sa, sb, drift.window(s0, sa, rod, ref.n_rhs // 4))
@@ -344,17 +386,29 @@ def test_a_blow_up_is_reported_alike(monkeypatch):
 
 
 def test_implicit_and_adaptive_integrators_use_the_compiled_rhs(monkeypatch):
+    """sdirk2: within the drift `_Drift` allows for the same Newton iterations. adaptive:
+    roundoff may flip a step's acceptance, so the two may take other steps; each accepted
+    step's local error is held to rtol |y| + atol (the works ride along in y), a
+    stable run adds these at most linearly, so either run is within n (rtol |y| + atol)
+    of the exact one, n its steps (≤ its right-hand sides), and the two within twice."""
+    from castsim.services.fly_line.solver import chain
+
     p = bending_line(20)
-    # sdirk2: Newton converged to roundoff (a looser tolerance may stop one iteration
-    # apart); adaptive: roundoff may flip a step's acceptance, so agreement is to its rtol
-    for integ, kw, rel in (("sdirk2", dict(dt=2e-4, newton_tol=1e-13, newton_max_iter=30), REL),
-                           ("adaptive", dict(rtol=1e-8, atol=1e-10), 1e-6)):
-        ref, fast = pair(monkeypatch, p, integrator=integ, **kw)
-        traj, *_ = tip_motion(0.0, 2e-3)
-        s0 = LineState.straight(p.n, angle=2.5)
-        sa, sb = ref.advance(s0, 2e-3, traj), fast.advance(s0, 2e-3, traj)
-        close(sa.dphi, sb.dphi, rel)
-        close(sa.work_tip, sb.work_tip, rel)
+    traj, *_ = tip_motion(0.0, 2e-3)
+    s0 = LineState.straight(p.n, angle=2.5)
+    kw = dict(dt=2e-4, newton_tol=1e-13, newton_max_iter=30)
+    ref, fast = pair(monkeypatch, p, integrator="sdirk2", **kw)
+    drift = _Drift(_probe(monkeypatch, p), kw["newton_tol"], chain._DIRK["sdirk2"])
+    sa, sb = ref.advance(s0, 2e-3, traj), fast.advance(s0, 2e-3, traj)
+    assert ref.n_halved == fast.n_halved == 0 and ref.n_newton == fast.n_newton
+    _states_agree(sa, sb, drift.window(s0, sa, traj, 10, iterations=ref.n_newton, dt=kw["dt"]))
+    rtol, atol = 1e-8, 1e-10
+    ref, fast = pair(monkeypatch, p, integrator="adaptive", rtol=rtol, atol=atol)
+    sa, sb = ref.advance(s0, 2e-3, traj), fast.advance(s0, 2e-3, traj)
+    n = max(ref.n_rhs, fast.n_rhs)
+    for k in ("dphi", "work_tip"):
+        x = getattr(sa, k)
+        assert float(np.max(np.abs(x - getattr(sb, k)))) <= 2 * n * (rtol * float(np.abs(x).max()) + atol), k
 
 
 @pytest.mark.parametrize("fly, clamp", [(True, False), (False, False), (True, True)])
@@ -399,46 +453,61 @@ def test_implicit_steps_in_c_agree_over_windows(monkeypatch, integ):
     """FlyLine.advance compiled (the window in C, `_chain_c.dirk_window`: Newton matrix
     "bending", the mass matrix with the springs and dampers as a band of the hinge
     forces) against numpy's dense Cholesky, over 3 windows of the shipped kind of line
-    (η = 50 ms)."""
+    (η = 50 ms): within the drift `_Drift` allows (Newton to newton_tol)."""
+    from castsim.services.fly_line.solver import chain
+
     p = bending_line(40, eta=0.05)
-    ref, fast = pair(monkeypatch, p, integrator=integ, dt=1e-3 / 3, newton_tol=1e-13, newton_max_iter=30)
+    kw = dict(dt=1e-3 / 3, newton_tol=1e-13, newton_max_iter=30)
+    ref, fast = pair(monkeypatch, p, integrator=integ, **kw)
+    drift = _Drift(_probe(monkeypatch, p), kw["newton_tol"], chain._DIRK[integ])
     sa = sb = LineState.straight(p.n, angle=2.5)
     for k in range(3):
         traj, pos, vel, acc = tip_motion(1e-3 * k, 1e-3 * (k + 1))
+        s0, it0 = sa, ref.n_newton
         sa, sb = ref.advance(sa, traj.t_end, traj), fast.advance(sb, traj.t_end, traj)
-        close(sa.phi, sb.phi)
-        close(sa.dphi, sb.dphi)
-        close([sa.work_tip, sa.work_air, sa.work_bend], [sb.work_tip, sb.work_air, sb.work_bend])
-    assert ref.n_newton == fast.n_newton > 0
+        assert ref.n_newton == fast.n_newton
+        _states_agree(sa, sb, drift.window(s0, sa, traj, 3, iterations=ref.n_newton - it0, dt=kw["dt"]))
+    assert ref.n_newton == fast.n_newton > 0 and ref.n_halved == fast.n_halved == 0
 
 
 @pytest.mark.parametrize("integ", ["sdirk2", "sdirk3", "midpoint"])
 def test_a_whole_implicit_window_in_c_agrees_with_its_steps_in_numpy(monkeypatch, integ):
     """FlyLine.advance_peak: compiled, the window's steps and the fly-speed peak run in C
     (`_chain_c.dirk_window`, the tip's quintic evaluated there); numpy, `advance` with an
-    ``on_step`` peak tracker. Over 3 windows of the shipped kind of line."""
+    ``on_step`` peak tracker. Over 3 windows of the shipped kind of line: the states
+    within the drift `_Drift` allows, the peaks within what that drift moves the fly's
+    speed by."""
+    from castsim.services.fly_line.solver import chain
+
     p = bending_line(40, eta=0.05)
-    ref, fast = pair(monkeypatch, p, integrator=integ, dt=1e-3 / 3, newton_tol=1e-13, newton_max_iter=30)
+    kw = dict(dt=1e-3 / 3, newton_tol=1e-13, newton_max_iter=30)
+    ref, fast = pair(monkeypatch, p, integrator=integ, **kw)
+    drift = _Drift(_probe(monkeypatch, p), kw["newton_tol"], chain._DIRK[integ])
     sa = sb = LineState.straight(p.n, angle=2.5)
     peaks = []
     for k in range(3):
         traj, *_ = tip_motion(1e-3 * k, 1e-3 * (k + 1))
+        s0, it0 = sa, ref.n_newton
         (sa, pa), (sb, pb) = ref.advance_peak(sa, traj.t_end, traj), fast.advance_peak(sb, traj.t_end, traj)
-        close(sa.phi, sb.phi)
-        close(sa.dphi, sb.dphi)
-        close([sa.work_tip, sa.work_air, sa.work_bend], [sb.work_tip, sb.work_air, sb.work_bend])
-        close(pa, pb)
+        assert ref.n_newton == fast.n_newton
+        _states_agree(sa, sb, drift.window(s0, sa, traj, 3, iterations=ref.n_newton - it0, dt=kw["dt"]))
+        _assert_within(pa, pb, drift.fly_speed(sa, traj(traj.t_end)[1]), "peak")
         peaks.append(pa)
-        # the peak is over the step ends: at least the window end's fly speed
+        # the peak is over the step ends: at least the window end's fly speed (the
+        # same numpy evaluation at the same state: no roundoff between them)
         end = float(np.linalg.norm(ref.fly_velocity(sa, traj(traj.t_end)[1])))
-        assert pa >= end * (1 - 1e-12)
+        assert pa >= end
     assert ref.n_newton == fast.n_newton > 0 and ref.n_steps == fast.n_steps == 9
     assert min(peaks) > 0.0
 
 
 def test_a_failed_step_of_a_window_in_c_is_halved_and_the_window_finished(monkeypatch):
     """Newton allowed 2 iterations at a long step: dirk_window stops at the failing step;
-    it and the rest of the window are halved as the numpy reference does."""
+    it and the rest of the window are halved as the numpy reference does. Within the
+    drift `_Drift` allows for the same Newton iterations in both (every iteration
+    counted, the failed attempts' too)."""
+    from castsim.services.fly_line.solver import chain
+
     p = bending_line(20)
     ref, fast = pair(monkeypatch, p, integrator="sdirk2", dt=1e-3, newton_max_iter=2)
     traj, *_ = tip_motion(0.0, 2e-3)
@@ -446,8 +515,11 @@ def test_a_failed_step_of_a_window_in_c_is_halved_and_the_window_finished(monkey
     (sa, pa), (sb, pb) = ref.advance_peak(s0, 2e-3, traj), fast.advance_peak(s0, 2e-3, traj)
     assert ref.n_halved == fast.n_halved > 0
     assert ref.n_newton == fast.n_newton  # the failed step's iterations counted once
-    close(sa.dphi, sb.dphi, 1e-8)  # (Newton stopped at newton_tol = 1e-9 rad)
-    close(pa, pb, 1e-8)
+    drift = _Drift(_probe(monkeypatch, p), ref.newton_tol, chain._DIRK["sdirk2"])
+    drift.window(s0, sa, traj, ref.n_steps + ref.n_halved, 1e-3 / 2 ** min(ref.n_halved, 6),
+                 iterations=ref.n_newton, dt=1e-3)
+    _assert_within(sa.dphi, sb.dphi, drift.E["dphi"], "dphi")
+    _assert_within(pa, pb, drift.fly_speed(sa, traj(2e-3)[1]), "peak")
 
 
 def test_a_window_in_c_that_blows_up_names_the_element_and_time_as_numpy(monkeypatch):
@@ -480,15 +552,22 @@ def test_a_tip_asked_outside_its_window_in_c_names_the_time(monkeypatch):
 
 def test_a_failed_implicit_step_in_c_is_halved_as_in_numpy(monkeypatch):
     """Newton allowed 2 iterations at a long step: stages fail, the step is halved (by
-    the numpy step the compiled one hands it to) alike."""
+    the numpy step the compiled one hands it to) alike; within the drift `_Drift`
+    allows for the same Newton iterations in both, as above."""
+    from castsim.services.fly_line.solver import chain
+
     p = bending_line(20)
     ref, fast = pair(monkeypatch, p, integrator="sdirk2", dt=1e-3, newton_max_iter=2)
     traj, *_ = tip_motion(0.0, 2e-3)
     s0 = LineState.straight(p.n, angle=2.5)
     sa, sb = ref.advance(s0, 2e-3, traj), fast.advance(s0, 2e-3, traj)
     assert ref.n_halved == fast.n_halved > 0
-    close(sa.dphi, sb.dphi, 1e-8)  # (Newton stopped at newton_tol = 1e-9 rad)
-    close(sa.work_tip, sb.work_tip, 1e-8)
+    drift = _Drift(_probe(monkeypatch, p), ref.newton_tol, chain._DIRK["sdirk2"])
+    assert ref.n_newton == fast.n_newton
+    E = drift.window(s0, sa, traj, ref.n_steps + ref.n_halved, 1e-3 / 2 ** min(ref.n_halved, 6),
+                     iterations=ref.n_newton, dt=1e-3)
+    _assert_within(sa.dphi, sb.dphi, E["dphi"], "dphi")
+    _assert_within(sa.work_tip, sb.work_tip, E["work_tip"], "work_tip")
 
 
 def test_dense_method_stays_on_numpy(monkeypatch):
