@@ -97,15 +97,21 @@ def test_linearization_matches_finite_differences_of_the_accelerations(rng=np.ra
 
 
 def test_full_and_bending_newton_matrices_give_the_same_steps():
-    """The two Newton matrices solve the same stage equations and stop at a stage
-    residual ≤ newton_tol rad (the iteration keeps the stiff part exactly, so that is the
-    stage's error to first order): each step's φ is within newton_tol of the exact step
-    in either, the two within 2 newton_tol, and the L-stable steps add these at most
-    linearly over the run's steps. The bound comes from newton_tol, not from a run."""
+    """The two Newton matrices solve the same stage equations and stop each stage at a
+    residual |r_φ| ≤ newton_tol rad. With hF = A⁻¹(Y − y − r) a step is
+    y_new = y + bᵀA⁻¹(δY − r); sdirk2 is stiffly accurate (bᵀA⁻¹ = e_sᵀ) and the stage
+    error δY = (I − A⊗hJ)⁻¹ r is ≤ |r| on the modes the L-stable step damps, so each run's
+    step is within 2 newton_tol of the exact step, the two within 4 newton_tol, and the
+    stable steps add these at most linearly. The bound comes from newton_tol, not a run."""
+    from castsim.services.fly_line.solver import chain
+
     p = bending_line()
     T, dt, tol = 0.1, 5e-4, 1e-11
     a = run(p, T, integrator="sdirk2", dt=dt, newton_tol=tol, newton_max_iter=20)
     b = run(p, T, integrator="sdirk2", dt=dt, newton_tol=tol, newton_max_iter=20, newton_matrix="full")
     assert a[0].n_halved == b[0].n_halved == 0  # the same steps of dt
-    assert np.abs(a[1].phi - b[1].phi).max() <= 2 * tol * round(T / dt)
+    rows, w, _ = chain._DIRK["sdirk2"]
+    A = np.array([list(r) + [0.0] * (len(w) - len(r)) for r in rows])
+    per_run = float(np.abs(np.linalg.solve(A.T, w)).sum()) * 2 * tol  # ‖bᵀA⁻¹‖₁ (|δY| + |r|)
+    assert np.abs(a[1].phi - b[1].phi).max() <= 2 * per_run * round(T / dt)
     assert b[0].n_newton < a[0].n_newton
