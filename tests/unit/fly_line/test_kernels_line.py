@@ -12,6 +12,8 @@ import textwrap
 import numpy as np
 import pytest
 
+from line_roundoff import (EPS, Drift, assert_within, energy_bound, eval_bound, jacobian_bound, states_agree,
+                           velocity_bound)
 from castsim.services.fly_line.solver import (FlyLine, LineParams, LineState, NonFiniteState, TipTrajectory,
                                               bending_line)
 
@@ -30,123 +32,6 @@ def pair(monkeypatch, params, **kw):
     return ref, fast
 
 
-# ------------------------------------------------------------------ roundoff bounds
-# The two kernels evaluate the same formulas in another order (and C's libm for numpy's
-# exp/log), so they differ by roundoff; how far that moves a result is the problem's
-# conditioning, bounded here from the documented error of each operation (Higham,
-# Accuracy and Stability of Numerical Algorithms, 2nd ed.) -- not from what one machine
-# printed. Each bound is twice one kernel's: either may err. Every term of a formula
-# (a few flops, an exp or log of a few ulp) is taken to ≤ TERM relative error.
-EPS = float(np.finfo(float).eps)
-TERM = 32 * EPS
-GAMMA4 = 4 * EPS / (1 - 4 * EPS)
-
-
-class _Hinges:
-    """The hinge-force system B f = r at angles φ (B SPD, 3 bands: `_setup_band`), for
-    componentwise bounds of its band-Cholesky solve: the computed f solves
-    (B + δB) f = r + δr with |δB| ≤ γ_4 |Rᵀ||R| (Thm 10.3), so
-    |δf| ≤ |B⁻¹| (γ_4 |Rᵀ||R| |f| + |δr|)."""
-
-    def __init__(self, line, phi):
-        ab = line._band(np.exp(1j * phi))
-        N = ab.shape[1]
-        B = np.zeros((N, N))
-        for j in range(N):
-            for i in range(max(0, j - 3), j + 1):
-                B[i, j] = B[j, i] = ab[3 + i - j, j]
-        self.B = B
-        self.inv = np.abs(np.linalg.inv(B))
-        self.Rt = np.abs(np.linalg.cholesky(B))
-
-    def solve_bound(self, f, r_abs):
-        """|δf| (real components) for the solution f and the right-hand side's |δr|."""
-        fa = np.abs(np.asarray(f, float))
-        return self.inv @ (GAMMA4 * (self.Rt @ (self.Rt.T @ fa)) + r_abs)
-
-
-def _eval_bound(line, phi, dphi, vt: complex, at: complex) -> dict:
-    """Bounds on how far the kernels' right-hand side at one state differs by roundoff:
-    φ̈ (per element), f_0 (N), the air power and the dampers' power (W). ``line`` is a
-    numpy, banded FlyLine used only as a probe. f comes from the hinge solve (`_Hinges`)
-    with each term of r to TERM; φ̈_i = −kφ_i Im(ē_i (f_i + f_i+1)) + τ_i/J_i; the powers
-    are sums of terms of one sign (≤ 0), so to (TERM + n ε) of themselves."""
-    n = line._n
-    z, hd, vc = line._kin(phi, dphi, vt)
-    with np.errstate(divide="ignore"):
-        G, p_air = line._neg_air_forces(z, vc) if line._air else (np.zeros(n, complex), 0.0)
-    tau, p_bend = line._bending(phi, dphi) if line._bend else (None, 0.0)
-    ffly = 0j
-    if line._kfly > 0.0:
-        vf = complex(vc[-1] + hd[-1])
-        ffly = -line._kfly * abs(vf) * vf
-    ddphi, f0 = line._solve_banded(z, hd, dphi, G, at, tau, ffly)
-    f = line._f_last
-    # |r| term by term, as `_solve_banded` forms it
-    a = np.abs(G * line._ninvm) + np.abs(hd * dphi) + (0.0 if tau is None else np.abs(line._kphi * tau))
-    r = np.zeros(line._nh)
-    r[0] = abs(at) + abs(line._g)
-    if line._fly:
-        r[1:] += a
-        r[:n] += a
-        r[n] += abs(ffly) / line._mf
-    else:
-        r[1:] += a[:-1]
-        r += a
-    df = _Hinges(line, phi).solve_bound(f.view(np.float64), TERM * np.repeat(r, 2))
-    dfc = np.hypot(df[0::2], df[1::2])  # per hinge, complex
-    pair = dfc[:n] + (dfc[1:] if line._fly else np.r_[dfc[1:], 0.0])
-    d_acc = line._kphi * pair + TERM * np.abs(ddphi)
-    return {"acc": 2 * d_acc, "f0": 2 * float(dfc[0]), "ddphi": float(np.abs(ddphi).max()),
-            "p_air": 2 * (TERM + n * EPS) * abs(p_air), "p_bend": 2 * (TERM + n * EPS) * abs(p_bend)}
-
-
-def _jacobian_bound(line, phi) -> float:
-    """The interface Jacobian is −(the first 2×2 block of B⁻¹) (`tip_jacobian`): the
-    solve's componentwise bound on its columns, symmetrized, plus its own rounding."""
-    h = _Hinges(line, phi)
-    E = np.zeros((h.B.shape[0], 2))
-    E[0, 0] = E[1, 1] = 1.0
-    X = np.linalg.solve(h.B, E)
-    d = max(float(h.solve_bound(X[:, k], np.zeros(len(E)))[:2].max()) for k in range(2))
-    return 2 * (d + EPS * float(np.abs(X[:2]).max()))
-
-
-def _velocity_bound(line, dphi, vt) -> tuple:
-    """Centre velocities v_i = v_t + Σ_{k<i} L_k φ̇_k e⊥_k + ½ L_i φ̇_i e⊥_i and the fly's:
-    sums of up to n + 1 terms of TERM each, so (TERM + (n + 1) ε) Σ |terms|."""
-    terms = np.r_[abs(complex(*vt)), np.cumsum(line._L * np.abs(dphi))]
-    c = 2 * (TERM + (line._n + 1) * EPS)
-    return c * terms[1:] + c * terms[0], c * float(terms[-1] + terms[0])
-
-
-def _energy_bound(line, st, pos, vt) -> np.ndarray:
-    """Kinetic Σ ½ m |v|² + ½ J φ̇² (terms ≥ 0): δT ≤ Σ m |v| δv + (TERM + n ε) T; potential
-    g Σ m y: δV ≤ g Σ m δy + (TERM + n ε) g Σ m |y|, δy as δv with L for L φ̇."""
-    dv, dvf = _velocity_bound(line, st.dphi, vt)
-    vc = np.abs(line._kin(st.phi, st.dphi, complex(*vt))[2])
-    T, V = line.energies(st, pos, vt)
-    dy, dyf = _velocity_bound(line, np.ones(line._n), pos)
-    y = np.abs(line.element_centres(st, pos)[:, 1])
-    c = 2 * (TERM + (line._n + 2) * EPS)
-    g = line.params.g
-    mf = line._mf if line._fly else 0.0
-    vf = float(np.linalg.norm(line.fly_velocity(st, vt)))
-    dT = float(line._m @ (vc * dv)) + mf * vf * dvf + c * T
-    y_fly = abs(pos[1]) + float(line._L.sum())  # |y| of the fly at most
-    dV = g * float(line._m @ dy) + g * mf * dyf + c * g * (float(line._m @ y) + mf * y_fly)
-    return np.array([dT, dV])
-
-
-def _assert_within(a, b, bound, what=""):
-    """|a − b| ≤ bound (elementwise, broadcast), and the bound below 1e-6 of a's scale: a
-    bound that still tests something."""
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    err = np.abs(a - b)
-    assert np.all(err <= bound), (what, float(np.max(err - bound)), float(np.max(err)), float(np.max(bound)))
-    assert float(np.max(bound)) <= 1e-6 * max(float(np.abs(a).max()), 1e-300), (what, float(np.max(bound)))
-
-
 MESHES = {
     "bending-30": lambda: bending_line(30),
     "bending-120": lambda: bending_line(120),
@@ -161,126 +46,22 @@ MESHES = {
 }
 
 
-def _power_gradients(line, phi, dphi, vt: complex, at: complex) -> np.ndarray:
-    """(2, 3): ‖∂/∂φ‖₁ and ‖∂/∂φ̇‖₁ of (f_0, P_air, P_bend) at a state, by central
-    differences of the probe's right-hand side (a derivative of the problem, the step
-    1e-7 far above roundoff): how a state's difference moves the powers, to first order."""
-    out = np.zeros((2, 3))
-    for row, x in enumerate((phi, dphi)):
-        for i in range(len(x)):
-            vals = []
-            for s in (1.0, -1.0):
-                y = np.array(x, float)
-                y[i] += s * 1e-7
-                _, f0, pa, pb = line._core(y, dphi, at, vt) if row == 0 else line._core(phi, y, at, vt)
-                vals.append(np.array([f0.real, f0.imag, pa, pb]))
-            d = np.abs(vals[0] - vals[1]) / 2e-7
-            out[row] += [math.hypot(d[0], d[1]), d[2], d[3]]
-    return out
-
-
-class _Drift:
-    """How far two runs whose right-hand sides differ by roundoff can drift apart.
-
-    RK4: per step φ̇ moves by h δφ̈ and φ by h²/2 δφ̈ + h (φ̇'s drift so far), each also by
-    the update's rounding (2 ε |y|); the works by h (δP at the state + ∇P · the state's
-    drift). An implicit step (``tol``: newton_tol; A, b its tableau) also stops each
-    stage at a residual r with |r_φ| ≤ tol, |r_φ̇| ≤ tol/h: the step's hF = A⁻¹(Y − y − r)
-    makes y_new = y + bᵀA⁻¹(δY − r), and the stage error δY = (I − A⊗hJ)⁻¹ r is ≤ |r|
-    for the modes the A-stable step damps, so a step moves by ≤ 2 ‖bᵀA⁻¹‖₁ tol (per
-    kernel) in φ, tol/h in φ̇, and the works by h Σ|b_i| ∇P · that. The steps do not
-    amplify a perturbation (RK4 in its stability region, the implicit ones A-stable), so
-    these add at most linearly, as for the rod. The right-hand side's bounds are the
-    larger of those at a window's two ends."""
-
-    def __init__(self, probe, tol=None, tableau=None):
-        self.probe = probe
-        self.E = dict(phi=0.0, dphi=0.0, work_tip=0.0, work_air=0.0, work_bend=0.0)
-        self.tol, self.c_step, self.c_work = tol, 0.0, 1.0
-        if tol is not None:
-            rows, b, _ = tableau  # A's rows, lower triangular, the diagonal last
-            A = np.zeros((len(b), len(b)))
-            for i, row in enumerate(rows):
-                A[i, :len(row)] = row
-            b = np.array(b, float)
-            self.c_step = 2 * 2 * float(np.abs(np.linalg.solve(A.T, b)).sum())  # both kernels
-            self.gamma = float(A[0, 0])
-            self.c_work = float(np.abs(b).sum())
-
-    def window(self, s0, s1, tip, steps: int, h_min: float | None = None, iterations: int | None = None,
-               dt: float | None = None) -> dict:
-        """Add ``steps`` steps from s0 to s1 (``h_min``: the shortest, when halved).
-        ``iterations``: the Newton iterations both kernels took over them (asserted
-        equal), steps of at most ``dt``: then the two ran the same iterations, each
-        iterate moved only by its roundoff (the right-hand side's hγ δφ̈, and the Newton
-        solve's n ε κ∞(N) times a correction ≤ h |φ̈|, N = M + (hγη + (hγ)²) K), which the
-        converging iteration does not amplify; the smaller of that and the tol bound."""
-        h = (s1.t - s0.t) / steps  # (split or halved steps are shorter: Σ h is the window)
-        hs = h if h_min is None else h_min
-        acc = f0 = pa = pb = v = ddphi = 0.0
-        grad = np.zeros((2, 3))
-        for s in (s0, s1):
-            _, vt, at = tip(s.t)
-            vt, at = complex(*vt), complex(*at)
-            b = _eval_bound(self.probe, s.phi, s.dphi, vt, at)
-            ddphi = max(ddphi, b["ddphi"])
-            acc, f0 = max(acc, float(b["acc"].max())), max(f0, b["f0"])
-            pa, pb, v = max(pa, b["p_air"]), max(pb, b["p_bend"]), max(v, abs(vt))
-            grad = np.maximum(grad, _power_gradients(self.probe, s.phi, s.dphi, vt, at))
-        step = np.zeros(2)  # (φ, φ̇) a step moves by beyond the right-hand side's roundoff
-        stage = np.zeros(2)  # a stage value's difference between the kernels
-        if self.tol is not None:
-            stage = 2 * self.tol * np.array([1.0, 1.0 / hs])  # both kernels
-            step = self.c_step * self.tol * np.array([1.0, 1.0 / hs])
-        if iterations is not None:
-            p = self.probe
-            z = np.exp(1j * s1.phi)
-            g = self.gamma * dt
-            Nm = p._mass_matrix(z.real, z.imag) + (g * p.params.eta + g * g) * p._Kb
-            kappa = float(np.abs(Nm).sum(axis=1).max()) * float(np.abs(np.linalg.inv(Nm)).sum(axis=1).max())
-            per_it = g * acc + 2 * p._n * EPS * kappa * dt * ddphi  # φ̇, both kernels
-            it = np.array([g * per_it + 2 * EPS * float(np.abs(s1.phi).max()), per_it]) * iterations
-            step = np.minimum(step, it / steps) if self.tol is not None else it / steps
-            stage = np.minimum(stage, it) if self.tol is not None else it
-        E = self.E
-        for _ in range(steps):
-            drift = np.array([E["phi"], E["dphi"]]) + stage
-            E["phi"] += h * h / 2 * acc + h * E["dphi"] + 2 * EPS * float(np.abs(s1.phi).max()) + step[0]
-            E["dphi"] += h * acc + 2 * EPS * float(np.abs(s1.dphi).max()) + step[1]
-            cw = h * self.c_work
-            E["work_tip"] += cw * v * (f0 + grad[:, 0] @ drift) + 2 * EPS * abs(s1.work_tip)
-            E["work_air"] += cw * (pa + grad[:, 1] @ drift) + 2 * EPS * abs(s1.work_air)
-            E["work_bend"] += cw * (pb + grad[:, 2] @ drift) + 2 * EPS * abs(s1.work_bend)
-        return E
-
-    def fly_speed(self, s, vt) -> float:
-        """The fly's speed moves by at most |δv_fly| ≤ Σ L (δφ̇ + |φ̇| δφ) (+ rounding)."""
-        L = self.probe._L
-        return float(L.sum()) * (self.E["dphi"] + float(np.abs(s.dphi).max()) * self.E["phi"]) + \
-            _velocity_bound(self.probe, s.dphi, vt)[1]
-
-
-def _states_agree(a, b, E: dict, what=""):
-    for k in ("phi", "dphi", "work_tip", "work_air", "work_bend"):
-        _assert_within(getattr(a, k), getattr(b, k), E[k], f"{what}{k}")
-
-
 def _outputs_agree(probe, ref, fast, st, pos, vt, at):
     """Everything the adapter takes from the line at one state, by both kernels, within
     the roundoff bounds above."""
-    b = _eval_bound(probe, st.phi, st.dphi, complex(*vt), complex(*at))
+    b = eval_bound(probe, st.phi, st.dphi, complex(*vt), complex(*at))
     x, y = ref._eval(st, vt, at), fast._eval(st, vt, at)
-    _assert_within(x[0], y[0], b["acc"], "φ̈")
-    _assert_within([x[1].real, x[1].imag], [y[1].real, y[1].imag], b["f0"], "f_0")
-    _assert_within(x[2], y[2], b["p_air"], "air power (fly included)")
-    _assert_within(x[3], y[3], b["p_bend"], "dampers' power")
-    _assert_within(ref.tip_force(st, pos, vt, at), fast.tip_force(st, pos, vt, at), b["f0"], "tip force")
-    _assert_within(ref.tip_jacobian(st, pos, vt), fast.tip_jacobian(st, pos, vt), _jacobian_bound(probe, st.phi),
+    assert_within(x[0], y[0], b["acc"], "φ̈")
+    assert_within([x[1].real, x[1].imag], [y[1].real, y[1].imag], b["f0"], "f_0")
+    assert_within(x[2], y[2], b["p_air"], "air power (fly included)")
+    assert_within(x[3], y[3], b["p_bend"], "dampers' power")
+    assert_within(ref.tip_force(st, pos, vt, at), fast.tip_force(st, pos, vt, at), b["f0"], "tip force")
+    assert_within(ref.tip_jacobian(st, pos, vt), fast.tip_jacobian(st, pos, vt), jacobian_bound(probe, st.phi),
                    "tip Jacobian")
-    _assert_within(ref.energies(st, pos, vt), fast.energies(st, pos, vt), _energy_bound(probe, st, pos, vt), "energies")
-    dv, dvf = _velocity_bound(probe, st.dphi, vt)
-    _assert_within(ref.element_velocities(st, vt), fast.element_velocities(st, vt), dv[:, None], "centre velocities")
-    _assert_within(ref.fly_velocity(st, vt), fast.fly_velocity(st, vt), dvf, "fly velocity")
+    assert_within(ref.energies(st, pos, vt), fast.energies(st, pos, vt), energy_bound(probe, st, pos, vt), "energies")
+    dv, dvf = velocity_bound(probe, st.dphi, vt)
+    assert_within(ref.element_velocities(st, vt), fast.element_velocities(st, vt), dv[:, None], "centre velocities")
+    assert_within(ref.fly_velocity(st, vt), fast.fly_velocity(st, vt), dvf, "fly velocity")
     return x
 
 
@@ -293,8 +74,8 @@ def _probe(monkeypatch, p):
 
 @pytest.mark.parametrize("name", sorted(MESHES))
 def test_rhs_tip_force_powers_and_jacobian_agree_on_random_states(monkeypatch, name):
-    """Within the roundoff bounds each evaluation's conditioning sets (`_eval_bound`,
-    `_jacobian_bound`, `_velocity_bound`, `_energy_bound`)."""
+    """Within the roundoff bounds each evaluation's conditioning sets (`eval_bound`,
+    `jacobian_bound`, `velocity_bound`, `energy_bound`)."""
     p = MESHES[name]()
     ref, fast = pair(monkeypatch, p)
     probe = _probe(monkeypatch, p)
@@ -325,17 +106,17 @@ def tip_motion(t0, t1, m=6):
 ])
 def test_a_sequence_of_windows_agrees_with_the_numpy_reference(monkeypatch, params, dt, tip_tol):
     """What the line adapter computes per window (state, works, tip force, Jacobian,
-    energies) over 4 windows of 1 ms: the states within the drift `_Drift` allows,
+    energies) over 4 windows of 1 ms: the states within the drift `Drift` allows,
     the outputs at a state within the bounds of one evaluation."""
     p = params()
     ref, fast = pair(monkeypatch, p, dt=dt, tip_tol=tip_tol)
-    drift = _Drift(_probe(monkeypatch, p))
+    drift = Drift(_probe(monkeypatch, p))
     sa = sb = LineState.straight(p.n, angle=2.5)
     for k in range(4):
         traj, pos, vel, acc = tip_motion(1e-3 * k, 1e-3 * (k + 1))
         s0, rhs0 = sa, ref.n_rhs
         sa, sb = ref.advance(sa, traj.t_end, traj), fast.advance(sb, traj.t_end, traj)
-        _states_agree(sa, sb, drift.window(s0, sa, traj, (ref.n_rhs - rhs0) // 4))
+        states_agree(sa, sb, drift.window(s0, sa, traj, (ref.n_rhs - rhs0) // 4))
         _outputs_agree(drift.probe, ref, fast, sa, pos, vel, acc)
     assert abs(sa.work_tip) > 0 and sa.t == sb.t == pytest.approx(4e-3)
     assert ref.n_rhs == fast.n_rhs and ref.n_split == fast.n_split
@@ -346,17 +127,17 @@ def test_a_sequence_of_windows_agrees_with_the_numpy_reference(monkeypatch, para
 def test_a_window_over_the_rigid_rod_s_stop_agrees(monkeypatch):
     """A plain callable tip (no ``rates``, no knots) with a breakpoint (the drive's stop
     t2, where the tip acceleration jumps) inside the window: steps land on it. Within
-    the drift `_Drift` allows."""
+    the drift `Drift` allows."""
     from castsim.services.rigid_rod.kinematics import RigidRod
 
     rod = RigidRod()
     (t2,) = rod.breakpoints
     p = bending_line(40)
     ref, fast = pair(monkeypatch, p, dt=3e-5)
-    drift = _Drift(_probe(monkeypatch, p))
+    drift = Drift(_probe(monkeypatch, p))
     s0 = LineState.straight(p.n, angle=2.5, t=t2 - 1.01e-3)
     sa, sb = ref.advance(s0, t2 + 1e-3, rod), fast.advance(s0, t2 + 1e-3, rod)
-    _states_agree(sa, sb, drift.window(s0, sa, rod, ref.n_rhs // 4))
+    states_agree(sa, sb, drift.window(s0, sa, rod, ref.n_rhs // 4))
     assert ref.n_steps == fast.n_steps and ref.n_rhs == fast.n_rhs
     assert abs(sa.work_tip) > 0
 
@@ -386,7 +167,7 @@ def test_a_blow_up_is_reported_alike(monkeypatch):
 
 
 def test_implicit_and_adaptive_integrators_use_the_compiled_rhs(monkeypatch):
-    """sdirk2: within the drift `_Drift` allows for the same Newton iterations. adaptive:
+    """sdirk2: within the drift `Drift` allows for the same Newton iterations. adaptive:
     roundoff may flip a step's acceptance, so the two may take other steps; each accepted
     step's local error is held to rtol |y| + atol (the works ride along in y), a
     stable run adds these at most linearly, so either run is within n (rtol |y| + atol)
@@ -398,10 +179,10 @@ def test_implicit_and_adaptive_integrators_use_the_compiled_rhs(monkeypatch):
     s0 = LineState.straight(p.n, angle=2.5)
     kw = dict(dt=2e-4, newton_tol=1e-13, newton_max_iter=30)
     ref, fast = pair(monkeypatch, p, integrator="sdirk2", **kw)
-    drift = _Drift(_probe(monkeypatch, p), kw["newton_tol"], chain._DIRK["sdirk2"])
+    drift = Drift(_probe(monkeypatch, p), kw["newton_tol"], chain._DIRK["sdirk2"])
     sa, sb = ref.advance(s0, 2e-3, traj), fast.advance(s0, 2e-3, traj)
     assert ref.n_halved == fast.n_halved == 0 and ref.n_newton == fast.n_newton
-    _states_agree(sa, sb, drift.window(s0, sa, traj, 10, iterations=ref.n_newton, dt=kw["dt"]))
+    states_agree(sa, sb, drift.window(s0, sa, traj, 10, iterations=ref.n_newton, dt=kw["dt"]))
     rtol, atol = 1e-8, 1e-10
     ref, fast = pair(monkeypatch, p, integrator="adaptive", rtol=rtol, atol=atol)
     sa, sb = ref.advance(s0, 2e-3, traj), fast.advance(s0, 2e-3, traj)
@@ -453,20 +234,20 @@ def test_implicit_steps_in_c_agree_over_windows(monkeypatch, integ):
     """FlyLine.advance compiled (the window in C, `_chain_c.dirk_window`: Newton matrix
     "bending", the mass matrix with the springs and dampers as a band of the hinge
     forces) against numpy's dense Cholesky, over 3 windows of the shipped kind of line
-    (η = 50 ms): within the drift `_Drift` allows (Newton to newton_tol)."""
+    (η = 50 ms): within the drift `Drift` allows (Newton to newton_tol)."""
     from castsim.services.fly_line.solver import chain
 
     p = bending_line(40, eta=0.05)
     kw = dict(dt=1e-3 / 3, newton_tol=1e-13, newton_max_iter=30)
     ref, fast = pair(monkeypatch, p, integrator=integ, **kw)
-    drift = _Drift(_probe(monkeypatch, p), kw["newton_tol"], chain._DIRK[integ])
+    drift = Drift(_probe(monkeypatch, p), kw["newton_tol"], chain._DIRK[integ])
     sa = sb = LineState.straight(p.n, angle=2.5)
     for k in range(3):
         traj, pos, vel, acc = tip_motion(1e-3 * k, 1e-3 * (k + 1))
         s0, it0 = sa, ref.n_newton
         sa, sb = ref.advance(sa, traj.t_end, traj), fast.advance(sb, traj.t_end, traj)
         assert ref.n_newton == fast.n_newton
-        _states_agree(sa, sb, drift.window(s0, sa, traj, 3, iterations=ref.n_newton - it0, dt=kw["dt"]))
+        states_agree(sa, sb, drift.window(s0, sa, traj, 3, iterations=ref.n_newton - it0, dt=kw["dt"]))
     assert ref.n_newton == fast.n_newton > 0 and ref.n_halved == fast.n_halved == 0
 
 
@@ -475,14 +256,14 @@ def test_a_whole_implicit_window_in_c_agrees_with_its_steps_in_numpy(monkeypatch
     """FlyLine.advance_peak: compiled, the window's steps and the fly-speed peak run in C
     (`_chain_c.dirk_window`, the tip's quintic evaluated there); numpy, `advance` with an
     ``on_step`` peak tracker. Over 3 windows of the shipped kind of line: the states
-    within the drift `_Drift` allows, the peaks within what that drift moves the fly's
+    within the drift `Drift` allows, the peaks within what that drift moves the fly's
     speed by."""
     from castsim.services.fly_line.solver import chain
 
     p = bending_line(40, eta=0.05)
     kw = dict(dt=1e-3 / 3, newton_tol=1e-13, newton_max_iter=30)
     ref, fast = pair(monkeypatch, p, integrator=integ, **kw)
-    drift = _Drift(_probe(monkeypatch, p), kw["newton_tol"], chain._DIRK[integ])
+    drift = Drift(_probe(monkeypatch, p), kw["newton_tol"], chain._DIRK[integ])
     sa = sb = LineState.straight(p.n, angle=2.5)
     peaks = []
     for k in range(3):
@@ -490,8 +271,8 @@ def test_a_whole_implicit_window_in_c_agrees_with_its_steps_in_numpy(monkeypatch
         s0, it0 = sa, ref.n_newton
         (sa, pa), (sb, pb) = ref.advance_peak(sa, traj.t_end, traj), fast.advance_peak(sb, traj.t_end, traj)
         assert ref.n_newton == fast.n_newton
-        _states_agree(sa, sb, drift.window(s0, sa, traj, 3, iterations=ref.n_newton - it0, dt=kw["dt"]))
-        _assert_within(pa, pb, drift.fly_speed(sa, traj(traj.t_end)[1]), "peak")
+        states_agree(sa, sb, drift.window(s0, sa, traj, 3, iterations=ref.n_newton - it0, dt=kw["dt"]))
+        assert_within(pa, pb, drift.fly_speed(sa, traj(traj.t_end)[1]), "peak")
         peaks.append(pa)
         # the peak is over the step ends: at least the window end's fly speed (the
         # same numpy evaluation at the same state: no roundoff between them)
@@ -504,7 +285,7 @@ def test_a_whole_implicit_window_in_c_agrees_with_its_steps_in_numpy(monkeypatch
 def test_a_failed_step_of_a_window_in_c_is_halved_and_the_window_finished(monkeypatch):
     """Newton allowed 2 iterations at a long step: dirk_window stops at the failing step;
     it and the rest of the window are halved as the numpy reference does. Within the
-    drift `_Drift` allows for the same Newton iterations in both (every iteration
+    drift `Drift` allows for the same Newton iterations in both (every iteration
     counted, the failed attempts' too)."""
     from castsim.services.fly_line.solver import chain
 
@@ -515,11 +296,11 @@ def test_a_failed_step_of_a_window_in_c_is_halved_and_the_window_finished(monkey
     (sa, pa), (sb, pb) = ref.advance_peak(s0, 2e-3, traj), fast.advance_peak(s0, 2e-3, traj)
     assert ref.n_halved == fast.n_halved > 0
     assert ref.n_newton == fast.n_newton  # the failed step's iterations counted once
-    drift = _Drift(_probe(monkeypatch, p), ref.newton_tol, chain._DIRK["sdirk2"])
+    drift = Drift(_probe(monkeypatch, p), ref.newton_tol, chain._DIRK["sdirk2"])
     drift.window(s0, sa, traj, ref.n_steps + ref.n_halved, 1e-3 / 2 ** min(ref.n_halved, 6),
                  iterations=ref.n_newton, dt=1e-3)
-    _assert_within(sa.dphi, sb.dphi, drift.E["dphi"], "dphi")
-    _assert_within(pa, pb, drift.fly_speed(sa, traj(2e-3)[1]), "peak")
+    assert_within(sa.dphi, sb.dphi, drift.E["dphi"], "dphi")
+    assert_within(pa, pb, drift.fly_speed(sa, traj(2e-3)[1]), "peak")
 
 
 def test_a_window_in_c_that_blows_up_names_the_element_and_time_as_numpy(monkeypatch):
@@ -552,7 +333,7 @@ def test_a_tip_asked_outside_its_window_in_c_names_the_time(monkeypatch):
 
 def test_a_failed_implicit_step_in_c_is_halved_as_in_numpy(monkeypatch):
     """Newton allowed 2 iterations at a long step: stages fail, the step is halved (by
-    the numpy step the compiled one hands it to) alike; within the drift `_Drift`
+    the numpy step the compiled one hands it to) alike; within the drift `Drift`
     allows for the same Newton iterations in both, as above."""
     from castsim.services.fly_line.solver import chain
 
@@ -562,12 +343,12 @@ def test_a_failed_implicit_step_in_c_is_halved_as_in_numpy(monkeypatch):
     s0 = LineState.straight(p.n, angle=2.5)
     sa, sb = ref.advance(s0, 2e-3, traj), fast.advance(s0, 2e-3, traj)
     assert ref.n_halved == fast.n_halved > 0
-    drift = _Drift(_probe(monkeypatch, p), ref.newton_tol, chain._DIRK["sdirk2"])
+    drift = Drift(_probe(monkeypatch, p), ref.newton_tol, chain._DIRK["sdirk2"])
     assert ref.n_newton == fast.n_newton
     E = drift.window(s0, sa, traj, ref.n_steps + ref.n_halved, 1e-3 / 2 ** min(ref.n_halved, 6),
                      iterations=ref.n_newton, dt=1e-3)
-    _assert_within(sa.dphi, sb.dphi, E["dphi"], "dphi")
-    _assert_within(sa.work_tip, sb.work_tip, E["work_tip"], "work_tip")
+    assert_within(sa.dphi, sb.dphi, E["dphi"], "dphi")
+    assert_within(sa.work_tip, sb.work_tip, E["work_tip"], "work_tip")
 
 
 def test_dense_method_stays_on_numpy(monkeypatch):
