@@ -226,3 +226,85 @@ class Drift:
 def states_agree(a, b, E: dict, what=""):
     for k in ("phi", "dphi", "work_tip", "work_air", "work_bend"):
         assert_within(getattr(a, k), getattr(b, k), E[k], f"{what}{k}")
+
+
+def numpy_line(p, **kw):
+    """A FlyLine on the numpy kernels (a probe for the bounds: it owns the band and the
+    dense matrices the formulas need), whatever CASTSIM_KERNELS says."""
+    import os
+
+    from castsim.services.fly_line.solver import FlyLine
+
+    old = os.environ.get("CASTSIM_KERNELS")
+    os.environ["CASTSIM_KERNELS"] = "numpy"
+    try:
+        return FlyLine(p, **kw)
+    finally:
+        if old is None:
+            del os.environ["CASTSIM_KERNELS"]
+        else:
+            os.environ["CASTSIM_KERNELS"] = old
+
+
+def dense_bound(line, phi, dphi, vt: complex, at: complex) -> dict:
+    """Bounds on the roundoff of the dense method (`_solve_dense`: M φ̈ = Q by Cholesky,
+    the interface Jacobian by LU) at one state: φ̈ (per element), f_0 (N), the
+    Jacobian (kg). ``line``: a numpy FlyLine of method "dense" (a probe).
+
+    Cholesky: |δM| ≤ γ_{n+1} |Rᵀ||R| (Higham Thm 10.3), and M's entries (outer products)
+    and Q's terms each to TERM, Q's sums of n terms to n ε more: |δφ̈| ≤ |M⁻¹| ((γ_{n+1}
+    |Rᵀ||R| + TERM |M|) |φ̈| + (n ε + TERM) |Q|ₜ), |Q|ₜ the sum of |terms|. f_0 =
+    m a_t + Σ S L (φ̈ e⊥ − φ̇² e) − m g − Σ F: Σ S L δφ̈ plus (n ε + TERM) of its |terms|.
+    The Jacobian −(m I − Gᵀ M⁻¹ G): LU with partial pivoting, |δM| ≤ γ_n |L||U| (Thm 9.3)."""
+    import scipy.linalg
+
+    n = line._n
+    eps = EPS
+    z, hd, vc = line._kin(phi, dphi, vt)
+    with np.errstate(divide="ignore"):
+        G, _ = line._neg_air_forces(z, vc) if line._air else (np.zeros(n, complex), 0.0)
+    F = -G
+    tau, _ = line._bending(phi, dphi) if line._bend else (None, 0.0)
+    ffly = 0j
+    if line._kfly > 0.0:
+        vf = complex(vc[-1] + hd[-1])
+        ffly = -line._kfly * abs(vf) * vf
+    ddphi, f0 = line._solve_dense(z, dphi, F, at, tau, ffly)
+    c, s = np.abs(z.real), np.abs(z.imag)
+    psi = dphi * dphi
+    Fa = np.cumsum(np.abs(F)[::-1])[::-1] + abs(ffly)
+    ALL = np.abs(line._ALL)
+    SL = np.abs(line._SL)
+    Q = (SL * (line.params.g * c + s * abs(at.real) + c * abs(at.imag)) + c * (ALL @ (s * psi))
+         + s * (ALL @ (c * psi)) + line._L * (s + c) * Fa + (0.0 if tau is None else np.abs(tau)))
+    M = line._mass_matrix(z.real, z.imag)
+    Mi = np.abs(np.linalg.inv(M))
+    Rt = np.abs(np.linalg.cholesky(M))
+    g1 = (n + 1) * eps / (1 - (n + 1) * eps)
+    a = np.abs(ddphi)
+    sums = n * eps + TERM
+    d_acc = Mi @ (g1 * (Rt @ (Rt.T @ a)) + TERM * (np.abs(M) @ a) + sums * Q)
+    m = line._mtot
+    f_terms = m * (abs(at) + line.params.g) + float(SL @ (a + psi)) + float(np.abs(F).sum()) + abs(ffly)
+    d_f0 = float(SL @ d_acc) + sums * f_terms
+    Gm = (line._SL * (1j * z)).view(np.float64).reshape(n, 2)
+    X = np.linalg.solve(M, Gm)
+    _, L, U = scipy.linalg.lu(M)
+    gn = n * eps / (1 - n * eps)
+    dX = Mi @ (gn * (np.abs(L) @ (np.abs(U) @ np.abs(X))) + TERM * (np.abs(M) @ np.abs(X)))
+    d_jac = float((np.abs(Gm).T @ dX).max()) + sums * (float((np.abs(Gm).T @ np.abs(X)).max()) + m)
+    return {"acc": d_acc, "f0": d_f0, "jac": d_jac}
+
+
+def assert_banded_and_dense_agree(p, fb, fd, st, tp, tv, ta):
+    """The banded (``fb``, either kernel) and dense (``fd``) methods at one state: the
+    accelerations, tip force and interface Jacobian within the sum of the two solves'
+    roundoff bounds (`eval_bound`, `jacobian_bound`: the band; `dense_bound`)."""
+    band, dense = numpy_line(p, method="banded"), numpy_line(p, method="dense")
+    vt, at = complex(*tv), complex(*ta)
+    b = eval_bound(band, st.phi, st.dphi, vt, at)
+    d = dense_bound(dense, st.phi, st.dphi, vt, at)
+    assert_within(fb.accelerations(st, tp, tv, ta), fd.accelerations(st, tp, tv, ta), b["acc"] + d["acc"], "φ̈")
+    assert_within(fb.tip_force(st, tp, tv, ta), fd.tip_force(st, tp, tv, ta), b["f0"] + d["f0"], "tip force")
+    assert_within(fb.tip_jacobian(st, tp, tv), fd.tip_jacobian(st, tp, tv), jacobian_bound(band, st.phi) + d["jac"],
+                  "tip Jacobian")

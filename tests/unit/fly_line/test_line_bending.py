@@ -12,6 +12,7 @@ from castsim.services.fly_line.solver import FlyLine, LineParameterError, LinePa
 from castsim.services.rigid_rod.kinematics import RigidRod
 
 import fly_line_reference as ref
+from line_roundoff import assert_banded_and_dense_agree
 
 
 @pytest.fixture
@@ -100,12 +101,11 @@ def test_accelerations_match_an_independent_lagrangian(kw, method, rng):
 def test_banded_and_dense_agree_with_everything_on(rng):
     p = LineParams.tapered(n_elements=40, leader_length=2.7, leader_diameter=0.4e-3, leader_EI=5e-6,
                            EI=1e-3, eta=5e-3, fly_mass=0.3e-3, fly_drag_area=3e-5)
+    """Within the two solves' roundoff bounds (line_roundoff.assert_banded_and_dense_agree)."""
     b, d = FlyLine(p, method="banded"), FlyLine(p, method="dense")
     for _ in range(3):
         st, tp, tv, ta = random_case(p, rng, 20.0)
-        assert b.accelerations(st, tp, tv, ta) == pytest.approx(d.accelerations(st, tp, tv, ta), rel=1e-8, abs=1e-6)
-        assert b.tip_force(st, tp, tv, ta) == pytest.approx(d.tip_force(st, tp, tv, ta), rel=1e-8, abs=1e-9)
-        assert b.tip_jacobian(st, tp, tv) == pytest.approx(d.tip_jacobian(st, tp, tv), rel=1e-8, abs=1e-12)
+        assert_banded_and_dense_agree(p, b, d, st, tp, tv, ta)
 
 
 # ------------------------------------------------------------------ the Robson chain recovered

@@ -6,6 +6,7 @@ import pytest
 from scipy.special import jn_zeros
 
 import fly_line_reference as ref
+from line_roundoff import assert_banded_and_dense_agree
 from castsim.services.fly_line.solver import FlyLine, LineParams, LineState, TipTrajectory
 
 
@@ -81,13 +82,14 @@ def test_paper_equations_literally_typed_match(rot, rng):
 
 @pytest.mark.parametrize("n", [1, 2, 40])
 def test_banded_and_dense_agree(n, rng):
+    """Within the two solves' roundoff bounds (line_roundoff.assert_banded_and_dense_agree:
+    the componentwise backward errors of the band and the dense Cholesky, moved through
+    |B⁻¹| and |M⁻¹|), not a tolerance one machine met."""
     p = LineParams.tapered(n_elements=n)
     fb, fd = FlyLine(p, method="banded"), FlyLine(p, method="dense")
     for _ in range(3):
         st, tp, tv, ta = random_case(p, rng, speed=3.0)
-        assert fb.accelerations(st, tp, tv, ta) == pytest.approx(fd.accelerations(st, tp, tv, ta), rel=1e-8, abs=1e-8)
-        assert fb.tip_force(st, tp, tv, ta) == pytest.approx(fd.tip_force(st, tp, tv, ta), rel=1e-8, abs=1e-10)
-        assert fb.tip_jacobian(st, tp, tv) == pytest.approx(fd.tip_jacobian(st, tp, tv), rel=1e-8, abs=1e-12)
+        assert_banded_and_dense_agree(p, fb, fd, st, tp, tv, ta)
 
 
 # ------------------------------------------------------------------ errata corrections
