@@ -47,6 +47,29 @@ def test_internal_force_is_the_gradient_of_the_papers_energy(seed):
     np.testing.assert_allclose(f, fd, rtol=1e-6, atol=1e-6 * np.abs(f).max())
 
 
+def _gamma(k: int) -> float:
+    """γ_k = k ε / (1 − k ε): the relative error bound of a k-term sum or product."""
+    eps = np.finfo(float).eps
+    return k * eps / (1 - k * eps)
+
+
+def _abs_tangent(m: BeamModel, q: np.ndarray) -> np.ndarray:
+    """(N, N) the tangent's products in absolute value, |S||H| (element.py `_tangent`:
+    K = S H, H the 7 quantities of each element)."""
+    from castsim.services.rod_fe.solver.element import Csr, _csr_matvec
+
+    c, s, e1, gam, N, Q, dth = m._kin(q)
+    EAl, GAl = m.EA_L0, m.GA_L0
+    EAg, GAe = np.abs(m.EA * gam), np.abs(m.GA * e1)
+    N, Q, c, s, e1, gam = (np.abs(v) for v in (N, Q, c, s, e1, gam))
+    H = np.array([EAl * c * c + GAl * s * s, (EAl + GAl) * c * s, EAl * s * s + GAl * c * c,
+                  (EAg + Q) * c + (GAe + N) * s, (EAg + Q) * s + (GAe + N) * c,
+                  m.L0 * (EAg * gam + GAe * e1 + N * e1 + Q * gam), m.EI_L0]).T.ravel()
+    S = m._S
+    absS = Csr(S.indptr, S.indices, np.abs(S.data), S.shape)
+    return band_to_dense(_csr_matvec(absS, H).reshape(-1, m.N))
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_analytic_tangent_equals_finite_difference_jacobian(seed):
     rng = np.random.default_rng(seed)
@@ -64,11 +87,18 @@ def test_analytic_tangent_equals_finite_difference_jacobian(seed):
     h = 1e-7 * max(1.0, np.abs(q).max())
     J = np.column_stack([(m.internal_force(q + h * e) - m.internal_force(q - h * e)) / (2 * h) for e in np.eye(m.N)])
     assert np.abs(K - J).max() <= 1e-6 * np.abs(K).max()
-    # conservative internal forces: symmetric tangent
-    assert np.abs(K - K.T).max() <= 1e-12 * np.abs(K).max()
-    # band storage round-trip
+    # conservative internal forces: symmetric tangent. Each entry is a sum over the (at
+    # most 2) elements of Σ_ij L_ia H_ij L_jb with the element's 7 quantities H and exact
+    # L (0, ±1, ½, 1/L0 folded into H); K_ab and K_ba add the same products, maybe grouped
+    # otherwise (the C kernel forms H L, then Lᵀ(H L)): ≤ 2 γ_18 Σ |products| = 2 γ_18
+    # (|S||H|) apart, S the constant map H → band (the numpy reference: the same CSR row
+    # for both, so equal to the bit).
+    assert np.all(np.abs(K - K.T) <= 2 * _gamma(18) * _abs_tangent(m, q)), np.abs(K - K.T).max()
+    # band storage round-trip: the band sum (≤ 16 terms a row) and the dense one (N terms,
+    # the zeros exact) each within γ_k |K||x| of K x (Higham, Accuracy and Stability, §3.5)
     x = rng.normal(size=m.N)
-    np.testing.assert_allclose(band_matvec(Kb, x), K @ x, rtol=1e-12, atol=1e-12 * np.abs(K).max())
+    err = np.abs(band_matvec(Kb, x) - K @ x)
+    assert np.all(err <= (_gamma(16) + _gamma(m.N)) * (np.abs(K) @ np.abs(x))), err.max()
 
 
 def test_reference_tangent_is_the_linear_timoshenko_element():
