@@ -113,11 +113,31 @@ def test_pinned_support_hanging_bar_under_side_force():
 
 
 def test_step_cutting_rescues_a_single_huge_increment():
+    """Both runs end at the same equilibrium within what solve_static's convergence test
+    guarantees, not a tolerance one run met: it stops at a free residual ≤ tol·max|f_ext|
+    plus the model's roundoff floor (statics.newton_static), which moves q by at most
+    |K⁻¹| times that (K the tangent at the solution, free DOFs), or at a Newton
+    correction ≤ tol·max(1, L), past which the (quadratic) error is smaller still; the
+    two solutions within twice the larger of these."""
+    from castsim.services.rod_fe.solver import BeamModel
+    from castsim.services.rod_fe.solver.element import band_to_dense
+
     beam = Beam.from_stiffness(1.0, 30, EI=1.0)
-    res = solve_static(beam, tip_force=(0.0, 20.0), load_steps=1, max_iter=8)
+    tol, F = 1e-10, 20.0  # solve_static's default tol
+    res = solve_static(beam, tip_force=(0.0, F), load_steps=1, max_iter=8)
     assert res.load_steps > 1  # the one requested step had to be cut
-    ref = solve_static(beam, tip_force=(0.0, 20.0), load_steps=20)
-    np.testing.assert_allclose(res.q, ref.q, rtol=0, atol=1e-9)
+    ref = solve_static(beam, tip_force=(0.0, F), load_steps=20)
+    m = BeamModel(beam)
+    bound = np.zeros(m.N - 3)
+    for r in (res, ref):
+        K = band_to_dense(m.force_and_tangent(r.q)[1])[3:, 3:]
+        q = r.q.reshape(-1, 3)
+        floor = m.force_floor * (1.0 + float(np.abs(q[:, :2]).max()) / float(m.L0.min()) + float(np.abs(q[:, 2]).max()))
+        by_residual = np.abs(np.linalg.inv(K)).sum(axis=1) * (tol * F + floor)
+        bound += np.maximum(by_residual, tol * max(1.0, beam.length))
+    assert np.all(np.abs(res.q - ref.q)[3:] <= bound), float(np.max(np.abs(res.q - ref.q)[3:] - bound))
+    assert np.array_equal(res.q[:3], ref.q[:3])  # the clamped DOFs
+    assert bound.max() < 1e-5 * np.abs(ref.q).max()  # a bound that still tests something
 
 
 def test_newton_divergence_names_step_time_iterations_residual():
