@@ -24,15 +24,23 @@ class Hinges:
     |δf| ≤ |B⁻¹| (γ_4 |Rᵀ||R| |f| + |δr|)."""
 
     def __init__(self, line, phi):
-        ab = line._band(np.exp(1j * phi))
+        # by band routines (LAPACK pbtrf/pbtrs, as the solver): dense ones go through a
+        # threaded BLAS that crawls on a loaded machine
+        from scipy.linalg import cho_solve_banded, cholesky_banded
+
+        ab = np.array(line._band(np.exp(1j * phi)))
         N = ab.shape[1]
         B = np.zeros((N, N))
+        R = np.zeros((N, N))
+        rb = cholesky_banded(ab, lower=False)
         for j in range(N):
             for i in range(max(0, j - 3), j + 1):
                 B[i, j] = B[j, i] = ab[3 + i - j, j]
+                R[i, j] = rb[3 + i - j, j]
         self.B = B
-        self.inv = np.abs(np.linalg.inv(B))
-        self.Rt = np.abs(np.linalg.cholesky(B))
+        self.Binv = cho_solve_banded((rb, False), np.eye(N))
+        self.inv = np.abs(self.Binv)
+        self.Rt = np.abs(R.T)
 
     def solve_bound(self, f, r_abs):
         """|δf| (real components) for the solution f and the right-hand side's |δr|."""
@@ -82,7 +90,7 @@ def jacobian_bound(line, phi) -> float:
     h = Hinges(line, phi)
     E = np.zeros((h.B.shape[0], 2))
     E[0, 0] = E[1, 1] = 1.0
-    X = np.linalg.solve(h.B, E)
+    X = h.Binv @ E
     d = max(float(h.solve_bound(X[:, k], np.zeros(len(E)))[:2].max()) for k in range(2))
     return 2 * (d + EPS * float(np.abs(X[:2]).max()))
 
@@ -159,6 +167,7 @@ class Drift:
     def __init__(self, probe, tol=None, tableau=None):
         self.probe = probe
         self.E = dict(phi=0.0, dphi=0.0, work_tip=0.0, work_air=0.0, work_bend=0.0)
+        self._seen = {}  # (id(state), v_t, a_t) -> (state, its bounds, its gradients)
         self.tol, self.c_step, self.c_work = tol, 0.0, 1.0
         if tol is not None:
             rows, b, _ = tableau  # A's rows, lower triangular, the diagonal last
@@ -185,11 +194,15 @@ class Drift:
         for s in (s0, s1):
             _, vt, at = tip(s.t)
             vt, at = complex(*vt), complex(*at)
-            b = eval_bound(self.probe, s.phi, s.dphi, vt, at)
+            key = (id(s), vt, at)  # a window's start is the last one's end: computed once
+            if key not in self._seen:
+                self._seen = {key: (s, eval_bound(self.probe, s.phi, s.dphi, vt, at),
+                                    power_gradients(self.probe, s.phi, s.dphi, vt, at)), **self._seen}
+            _, b, gr = self._seen[key]
             ddphi = max(ddphi, b["ddphi"])
             acc, f0 = max(acc, float(b["acc"].max())), max(f0, b["f0"])
             pa, pb, v = max(pa, b["p_air"]), max(pb, b["p_bend"]), max(v, abs(vt))
-            grad = np.maximum(grad, power_gradients(self.probe, s.phi, s.dphi, vt, at))
+            grad = np.maximum(grad, gr)
         step = np.zeros(2)  # (φ, φ̇) a step moves by beyond the right-hand side's roundoff
         stage = np.zeros(2)  # a stage value's difference between the kernels
         if self.tol is not None:
