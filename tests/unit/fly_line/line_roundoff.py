@@ -80,7 +80,7 @@ def eval_bound(line, phi, dphi, vt: complex, at: complex) -> dict:
     dfc = np.hypot(df[0::2], df[1::2])  # per hinge, complex
     pair = dfc[:n] + (dfc[1:] if line._fly else np.r_[dfc[1:], 0.0])
     d_acc = line._kphi * pair + TERM * np.abs(ddphi)
-    return {"acc": 2 * d_acc, "f0": 2 * float(dfc[0]), "ddphi": float(np.abs(ddphi).max()),
+    return {"acc": 2 * d_acc, "f0": 2 * float(dfc[0]), "f": 2 * dfc, "ddphi": float(np.abs(ddphi).max()),
             "p_air": 2 * (TERM + n * EPS) * abs(p_air), "p_bend": 2 * (TERM + n * EPS) * abs(p_bend)}
 
 
@@ -321,3 +321,34 @@ def assert_banded_and_dense_agree(p, fb, fd, st, tp, tv, ta):
     assert_within(fb.tip_force(st, tp, tv, ta), fd.tip_force(st, tp, tv, ta), b["f0"] + d["f0"], "tip force")
     assert_within(fb.tip_jacobian(st, tp, tv), fd.tip_jacobian(st, tp, tv), jacobian_bound(band, st.phi) + d["jac"],
                   "tip Jacobian")
+
+
+def tension_bound(line, phi, dphi, vt: complex, at: complex, d_acc, own_forces: bool = False) -> np.ndarray:
+    """How far `hinge_tensions` (n,) or (n+1,) may be off by roundoff, given the bound
+    ``d_acc`` (n,) on its φ̈. Newton's sum f_k = Σ_{j≥k} (m_j (a_j + ½ Δa_j − g) − F_j)
+    (+ the fly's), a_j = a_t + Σ_{i<j} Δa_i, Δa_i = L_i (i φ̈_i − φ̇_i²) e_i: φ̈'s error
+    moves f_k by Σ_{j≥k} m_j (Σ_{i<j} L_i δφ̈_i + ½ L_j δφ̈_j) (+ m_f Σ L δφ̈), and the
+    sums of up to 2n + 2 terms add (2n + 2) ε + TERM of their |terms|. ``own_forces``:
+    the numpy banded method takes the f_k from its hinge solve (`Hinges`) instead."""
+    n = line._n
+    z, hd, vc = line._kin(phi, dphi, vt)
+    if own_forces:
+        b = eval_bound(line, phi, dphi, vt, at)
+        return b["f"] + 4 * EPS * np.abs(line._f_last)  # (T_k = −Re f_k ē_k: 2 roundings more)
+    L, m = line._L, line._m
+    with np.errstate(divide="ignore"):
+        ddphi = line._core(phi, dphi, at, vt)[0]
+        F = line._air_forces(z, vc)[0] if line._air else np.zeros(n, complex)
+    dacc = np.abs(L * (np.abs(ddphi) + dphi * dphi))
+    ah = abs(at) + np.concatenate(([0.0], np.cumsum(dacc)))
+    terms = m * (ah[:-1] + 0.5 * dacc + line.params.g) + np.abs(F)
+    dd = L * d_acc
+    dah = np.concatenate(([0.0], np.cumsum(dd)))
+    moved = m * (dah[:-1] + 0.5 * dd)
+    c = (2 * n + 2) * EPS + TERM
+    out = np.cumsum((moved + c * terms)[::-1])[::-1]
+    if line._fly:
+        vf = abs(complex(vc[-1] + hd[-1]))
+        pf = line._mf * (dah[-1] + c * (ah[-1] + line.params.g)) + c * line._kfly * vf * vf
+        out = np.append(out + pf, pf)
+    return out

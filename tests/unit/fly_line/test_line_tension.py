@@ -43,7 +43,12 @@ def test_a_spinning_straight_line_carries_the_centripetal_force():
 @pytest.mark.parametrize("kw", [{}, {"EI": 1e-3}, {"fly_mass": 1e-3, "fly_drag_area": 1e-5}],
                          ids=["robson", "bending", "fly"])
 def test_tension_at_the_tip_is_the_pull_on_the_rod_and_methods_agree(kw, kernels, monkeypatch):
-    """numpy: the banded solve's own hinge forces; compiled and dense: Newton's sum."""
+    """numpy: the banded solve's own hinge forces; compiled and dense: Newton's sum. The
+    methods agree within the sum of their roundoff bounds (line_roundoff.tension_bound
+    on the φ̈ bounds of the band and dense solves, or on the hinge solve's f), and the
+    tip's tension is the tip force along e_0 within the same bound and the f_0 one."""
+    from line_roundoff import dense_bound, eval_bound, numpy_line, tension_bound
+
     monkeypatch.setenv("CASTSIM_KERNELS", kernels)
     p = params(**kw)
     rng = np.random.default_rng(7)
@@ -51,9 +56,17 @@ def test_tension_at_the_tip_is_the_pull_on_the_rod_and_methods_agree(kw, kernels
     vel, acc = np.array([3.0, -1.0]), np.array([40.0, 12.0])
     banded, dense = FlyLine(p, method="banded"), FlyLine(p, method="dense")
     T = banded.hinge_tensions(st, vel, acc)
-    np.testing.assert_allclose(dense.hinge_tensions(st, vel, acc), T, rtol=1e-9, atol=1e-12)
+    band_p, dense_p = numpy_line(p, method="banded"), numpy_line(p, method="dense")
+    vt, at = complex(*vel), complex(*acc)
+    b = eval_bound(band_p, st.phi, st.dphi, vt, at)
+    d_band = tension_bound(band_p, st.phi, st.dphi, vt, at, b["acc"], own_forces=kernels == "numpy")
+    d_dense = tension_bound(dense_p, st.phi, st.dphi, vt, at, dense_bound(dense_p, st.phi, st.dphi, vt, at)["acc"])
+    err = np.abs(dense.hinge_tensions(st, vel, acc) - T)
+    assert np.all(err <= d_band + d_dense), (err, d_band + d_dense)
+    assert (d_band + d_dense).max() < 1e-8 * np.abs(T).max()  # a bound that still tests something
     e0 = np.array([math.cos(st.phi[0]), math.sin(st.phi[0])])
-    assert T[0] == pytest.approx(float(banded.tip_force(st, [0, 0], vel, acc) @ e0), rel=1e-10)
+    along = float(banded.tip_force(st, [0, 0], vel, acc) @ e0)
+    assert abs(T[0] - along) <= d_band[0] + b["f0"] + 4 * np.finfo(float).eps * abs(T[0]), (T[0] - along, d_band[0])
     frac = banded.compressed_fraction(st, vel, acc)
     assert frac == np.count_nonzero(T < 0) / T.size
 
