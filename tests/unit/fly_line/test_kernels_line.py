@@ -274,10 +274,10 @@ def test_a_whole_implicit_window_in_c_agrees_with_its_steps_in_numpy(monkeypatch
         states_agree(sa, sb, drift.window(s0, sa, traj, 3, iterations=ref.n_newton - it0, dt=kw["dt"]))
         assert_within(pa, pb, drift.fly_speed(sa, traj(traj.t_end)[1]), "peak")
         peaks.append(pa)
-        # the peak is over the step ends: at least the window end's fly speed (the
-        # same numpy evaluation at the same state: no roundoff between them)
+        # the peak is over the step ends: at least the window end's fly speed (the same
+        # state and velocity; np.hypot there, np.linalg.norm here: ≤ 2 γ_3 of |v| apart)
         end = float(np.linalg.norm(ref.fly_velocity(sa, traj(traj.t_end)[1])))
-        assert pa >= end
+        assert pa >= end * (1 - 6 * EPS / (1 - 3 * EPS))
     assert ref.n_newton == fast.n_newton > 0 and ref.n_steps == fast.n_steps == 9
     assert min(peaks) > 0.0
 
