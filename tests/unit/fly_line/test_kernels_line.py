@@ -1,6 +1,7 @@
 """The compiled line kernels (_chain_c) against the numpy reference (chain.py): the
 right-hand side, tip force, powers and interface Jacobian on random states, and whole
-window sequences, agree to 1e-10; the selection (CASTSIM_KERNELS) and the fallback."""
+window sequences, agree within the roundoff bounds their conditioning sets (see "roundoff
+bounds" below); the selection (CASTSIM_KERNELS) and the fallback."""
 import dataclasses
 import math
 import os
@@ -11,10 +12,11 @@ import textwrap
 import numpy as np
 import pytest
 
+from line_roundoff import (EPS, Drift, assert_within, energy_bound, eval_bound, jacobian_bound, states_agree,
+                           velocity_bound)
 from castsim.services.fly_line.solver import (FlyLine, LineParams, LineState, NonFiniteState, TipTrajectory,
                                               bending_line)
 
-REL = 1e-10
 if os.environ.get("CASTSIM_KERNELS", "").strip().lower() == "numpy":
     pytest.skip("CASTSIM_KERNELS=numpy: the compiled kernels are not under test", allow_module_level=True)
 # otherwise a missing extension (not built at install) fails these tests: CI builds it
@@ -28,12 +30,6 @@ def pair(monkeypatch, params, **kw):
     fast = FlyLine(params, **kw)
     assert (ref.kernels, fast.kernels) == ("numpy", "compiled")
     return ref, fast
-
-
-def close(a, b, rel=REL):
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    scale = max(float(np.abs(a).max()), 1e-300)
-    assert float(np.abs(a - b).max()) <= rel * scale, (a, b)
 
 
 MESHES = {
@@ -50,27 +46,47 @@ MESHES = {
 }
 
 
+def _outputs_agree(probe, ref, fast, st, pos, vt, at):
+    """Everything the adapter takes from the line at one state, by both kernels, within
+    the roundoff bounds above."""
+    b = eval_bound(probe, st.phi, st.dphi, complex(*vt), complex(*at))
+    x, y = ref._eval(st, vt, at), fast._eval(st, vt, at)
+    assert_within(x[0], y[0], b["acc"], "φ̈")
+    assert_within([x[1].real, x[1].imag], [y[1].real, y[1].imag], b["f0"], "f_0")
+    assert_within(x[2], y[2], b["p_air"], "air power (fly included)")
+    assert_within(x[3], y[3], b["p_bend"], "dampers' power")
+    assert_within(ref.tip_force(st, pos, vt, at), fast.tip_force(st, pos, vt, at), b["f0"], "tip force")
+    assert_within(ref.tip_jacobian(st, pos, vt), fast.tip_jacobian(st, pos, vt), jacobian_bound(probe, st.phi),
+                   "tip Jacobian")
+    assert_within(ref.energies(st, pos, vt), fast.energies(st, pos, vt), energy_bound(probe, st, pos, vt), "energies")
+    dv, dvf = velocity_bound(probe, st.dphi, vt)
+    assert_within(ref.element_velocities(st, vt), fast.element_velocities(st, vt), dv[:, None], "centre velocities")
+    assert_within(ref.fly_velocity(st, vt), fast.fly_velocity(st, vt), dvf, "fly velocity")
+    return x
+
+
+def _probe(monkeypatch, p):
+    monkeypatch.setenv("CASTSIM_KERNELS", "numpy")
+    probe = FlyLine(p, method="banded")
+    monkeypatch.setenv("CASTSIM_KERNELS", "compiled")
+    return probe
+
+
 @pytest.mark.parametrize("name", sorted(MESHES))
 def test_rhs_tip_force_powers_and_jacobian_agree_on_random_states(monkeypatch, name):
+    """Within the roundoff bounds each evaluation's conditioning sets (`eval_bound`,
+    `jacobian_bound`, `velocity_bound`, `energy_bound`)."""
     p = MESHES[name]()
     ref, fast = pair(monkeypatch, p)
+    probe = _probe(monkeypatch, p)
     rng = np.random.default_rng(len(name))
     for _ in range(4):
         st = LineState(0.0, rng.uniform(-4, 4, p.n), rng.normal(0, 30, p.n))
         at, vt = rng.normal(0, 80, 2), rng.normal(0, 15, 2)
-        a, b = ref._eval(st, vt, at), fast._eval(st, vt, at)
-        close(a[0], b[0])  # φ̈
-        close([a[1].real, a[1].imag], [b[1].real, b[1].imag])  # f_0
-        close(a[2], b[2])  # air power (fly included)
-        close(a[3], b[3])  # dampers' power
-        close(ref.tip_jacobian(st, 0, vt), fast.tip_jacobian(st, 0, vt))
-        pos = rng.normal(0, 2, 2)
-        close(ref.energies(st, pos, vt), fast.energies(st, pos, vt))
-        close(ref.element_velocities(st, vt), fast.element_velocities(st, vt))
-        close(ref.fly_velocity(st, vt), fast.fly_velocity(st, vt))
+        a = _outputs_agree(probe, ref, fast, st, rng.normal(0, 2, 2), vt, at)
     if p.air and p.rho_air > 0:
         assert a[2] < 0.0  # the air does take power: the comparison is not of zeros
-    assert ref.n_rhs == fast.n_rhs == 4
+    assert ref.n_rhs == fast.n_rhs == 8  # _eval and tip_force, 4 states
 
 
 def tip_motion(t0, t1, m=6):
@@ -90,22 +106,18 @@ def tip_motion(t0, t1, m=6):
 ])
 def test_a_sequence_of_windows_agrees_with_the_numpy_reference(monkeypatch, params, dt, tip_tol):
     """What the line adapter computes per window (state, works, tip force, Jacobian,
-    energies) over 4 windows of 1 ms."""
+    energies) over 4 windows of 1 ms: the states within the drift `Drift` allows,
+    the outputs at a state within the bounds of one evaluation."""
     p = params()
     ref, fast = pair(monkeypatch, p, dt=dt, tip_tol=tip_tol)
+    drift = Drift(_probe(monkeypatch, p))
     sa = sb = LineState.straight(p.n, angle=2.5)
     for k in range(4):
         traj, pos, vel, acc = tip_motion(1e-3 * k, 1e-3 * (k + 1))
+        s0, rhs0 = sa, ref.n_rhs
         sa, sb = ref.advance(sa, traj.t_end, traj), fast.advance(sb, traj.t_end, traj)
-        close(sa.phi, sb.phi)
-        close(sa.dphi, sb.dphi)
-        for w in ("work_tip", "work_air", "work_bend"):
-            close(getattr(sa, w), getattr(sb, w))
-        close(ref.tip_force(sa, pos, vel, acc), fast.tip_force(sb, pos, vel, acc))
-        close(ref.tip_jacobian(sa, pos, vel), fast.tip_jacobian(sb, pos, vel))
-        close(ref.energies(sa, pos, vel), fast.energies(sb, pos, vel))
-        close(ref.element_velocities(sa, vel), fast.element_velocities(sb, vel))
-        close(ref.fly_velocity(sa, vel), fast.fly_velocity(sb, vel))
+        states_agree(sa, sb, drift.window(s0, sa, traj, (ref.n_rhs - rhs0) // 4))
+        _outputs_agree(drift.probe, ref, fast, sa, pos, vel, acc)
     assert abs(sa.work_tip) > 0 and sa.t == sb.t == pytest.approx(4e-3)
     assert ref.n_rhs == fast.n_rhs and ref.n_split == fast.n_split
     if tip_tol is not None:
@@ -114,18 +126,18 @@ def test_a_sequence_of_windows_agrees_with_the_numpy_reference(monkeypatch, para
 
 def test_a_window_over_the_rigid_rod_s_stop_agrees(monkeypatch):
     """A plain callable tip (no ``rates``, no knots) with a breakpoint (the drive's stop
-    t2, where the tip acceleration jumps) inside the window: steps land on it."""
+    t2, where the tip acceleration jumps) inside the window: steps land on it. Within
+    the drift `Drift` allows."""
     from castsim.services.rigid_rod.kinematics import RigidRod
 
     rod = RigidRod()
     (t2,) = rod.breakpoints
     p = bending_line(40)
     ref, fast = pair(monkeypatch, p, dt=3e-5)
+    drift = Drift(_probe(monkeypatch, p))
     s0 = LineState.straight(p.n, angle=2.5, t=t2 - 1.01e-3)
     sa, sb = ref.advance(s0, t2 + 1e-3, rod), fast.advance(s0, t2 + 1e-3, rod)
-    close(sa.phi, sb.phi)
-    close(sa.dphi, sb.dphi)
-    close([sa.work_tip, sa.work_air, sa.work_bend], [sb.work_tip, sb.work_air, sb.work_bend])
+    states_agree(sa, sb, drift.window(s0, sa, rod, ref.n_rhs // 4))
     assert ref.n_steps == fast.n_steps and ref.n_rhs == fast.n_rhs
     assert abs(sa.work_tip) > 0
 
@@ -155,24 +167,42 @@ def test_a_blow_up_is_reported_alike(monkeypatch):
 
 
 def test_implicit_and_adaptive_integrators_use_the_compiled_rhs(monkeypatch):
+    """sdirk2: within the drift `Drift` allows for the same Newton iterations. adaptive:
+    roundoff may flip a step's acceptance, so the two may take other steps; each accepted
+    step's local error is held to rtol |y| + atol (the works ride along in y), a
+    stable run adds these at most linearly, so either run is within n (rtol |y| + atol)
+    of the exact one, n its steps (≤ its right-hand sides), and the two within twice."""
+    from castsim.services.fly_line.solver import chain
+
     p = bending_line(20)
-    # sdirk2: Newton converged to roundoff (a looser tolerance may stop one iteration
-    # apart); adaptive: roundoff may flip a step's acceptance, so agreement is to its rtol
-    for integ, kw, rel in (("sdirk2", dict(dt=2e-4, newton_tol=1e-13, newton_max_iter=30), REL),
-                           ("adaptive", dict(rtol=1e-8, atol=1e-10), 1e-6)):
-        ref, fast = pair(monkeypatch, p, integrator=integ, **kw)
-        traj, *_ = tip_motion(0.0, 2e-3)
-        s0 = LineState.straight(p.n, angle=2.5)
-        sa, sb = ref.advance(s0, 2e-3, traj), fast.advance(s0, 2e-3, traj)
-        close(sa.dphi, sb.dphi, rel)
-        close(sa.work_tip, sb.work_tip, rel)
+    traj, *_ = tip_motion(0.0, 2e-3)
+    s0 = LineState.straight(p.n, angle=2.5)
+    kw = dict(dt=2e-4, newton_tol=1e-13, newton_max_iter=30)
+    ref, fast = pair(monkeypatch, p, integrator="sdirk2", **kw)
+    drift = Drift(_probe(monkeypatch, p), kw["newton_tol"], chain._DIRK["sdirk2"])
+    sa, sb = ref.advance(s0, 2e-3, traj), fast.advance(s0, 2e-3, traj)
+    assert ref.n_halved == fast.n_halved == 0 and ref.n_newton == fast.n_newton
+    states_agree(sa, sb, drift.window(s0, sa, traj, 10, iterations=ref.n_newton, dt=kw["dt"]))
+    rtol, atol = 1e-8, 1e-10
+    ref, fast = pair(monkeypatch, p, integrator="adaptive", rtol=rtol, atol=atol)
+    sa, sb = ref.advance(s0, 2e-3, traj), fast.advance(s0, 2e-3, traj)
+    n = max(ref.n_rhs, fast.n_rhs)
+    for k in ("dphi", "work_tip"):
+        x = getattr(sa, k)
+        assert float(np.max(np.abs(x - getattr(sb, k)))) <= 2 * n * (rtol * float(np.abs(x).max()) + atol), k
 
 
 @pytest.mark.parametrize("fly, clamp", [(True, False), (False, False), (True, True)])
 def test_the_banded_newton_solve_equals_the_dense_newton_matrix(monkeypatch, fly, clamp):
     """_chain_c.newton_solve (the Newton matrix M + cb K as a band of the hinge forces,
     O(n)) against numpy's dense (M + cb K)⁻¹ (M r2 − g K r1) on random bent states, with
-    and without the fly's mass and a clamped root."""
+    and without the fly's mass and a clamped root.
+
+    The bound is the system's conditioning, not a machine's roundoff: both solves are
+    backward stable (Gaussian elimination / Cholesky, |δA| ≤ γ_n |L||U|: a normwise
+    backward error η = ‖A x̂ − b‖ / (‖A‖‖x̂‖ + ‖b‖) of at most n ε), so each solution is
+    within κ∞(A) η of the exact one (Higham, Accuracy and Stability, Thm 7.2) and the two
+    within 2 n ε κ∞(A) of each other. A wrong band or right-hand side gives an η of order 1."""
     from castsim.services.fly_line.solver import _chain_c
 
     p = bending_line(30, eta=0.05, fly=fly)
@@ -190,7 +220,13 @@ def test_the_banded_newton_solve_equals_the_dense_newton_matrix(monkeypatch, fly
         want = np.linalg.solve(M + cb * K, M @ r2 - g * (K @ r1))
         got = np.empty(n)
         assert _chain_c.newton_solve(fast._kc, phi, cb, g, r1, r2, got) == 0
-        assert np.abs(got - want).max() <= 1e-9 * np.abs(want).max(), np.abs(got - want).max()
+        A, b = M + cb * K, M @ r2 - g * (K @ r1)
+        norm_A = float(np.abs(A).sum(axis=1).max())
+        kappa = norm_A * float(np.abs(np.linalg.inv(A)).sum(axis=1).max())
+        eta = float(np.abs(A @ got - b).max()) / (norm_A * float(np.abs(got).max()) + float(np.abs(b).max()))
+        assert eta <= n * EPS, eta / EPS  # the band solve is backward stable for M + cb K
+        err = float(np.abs(got - want).max())
+        assert err <= 2 * n * EPS * kappa * float(np.abs(want).max()), (err, kappa)
 
 
 @pytest.mark.parametrize("integ", ["sdirk2", "sdirk3", "midpoint"])
@@ -198,46 +234,61 @@ def test_implicit_steps_in_c_agree_over_windows(monkeypatch, integ):
     """FlyLine.advance compiled (the window in C, `_chain_c.dirk_window`: Newton matrix
     "bending", the mass matrix with the springs and dampers as a band of the hinge
     forces) against numpy's dense Cholesky, over 3 windows of the shipped kind of line
-    (η = 50 ms)."""
+    (η = 50 ms): within the drift `Drift` allows (Newton to newton_tol)."""
+    from castsim.services.fly_line.solver import chain
+
     p = bending_line(40, eta=0.05)
-    ref, fast = pair(monkeypatch, p, integrator=integ, dt=1e-3 / 3, newton_tol=1e-13, newton_max_iter=30)
+    kw = dict(dt=1e-3 / 3, newton_tol=1e-13, newton_max_iter=30)
+    ref, fast = pair(monkeypatch, p, integrator=integ, **kw)
+    drift = Drift(_probe(monkeypatch, p), kw["newton_tol"], chain._DIRK[integ])
     sa = sb = LineState.straight(p.n, angle=2.5)
     for k in range(3):
         traj, pos, vel, acc = tip_motion(1e-3 * k, 1e-3 * (k + 1))
+        s0, it0 = sa, ref.n_newton
         sa, sb = ref.advance(sa, traj.t_end, traj), fast.advance(sb, traj.t_end, traj)
-        close(sa.phi, sb.phi)
-        close(sa.dphi, sb.dphi)
-        close([sa.work_tip, sa.work_air, sa.work_bend], [sb.work_tip, sb.work_air, sb.work_bend])
-    assert ref.n_newton == fast.n_newton > 0
+        assert ref.n_newton == fast.n_newton
+        states_agree(sa, sb, drift.window(s0, sa, traj, 3, iterations=ref.n_newton - it0, dt=kw["dt"]))
+    assert ref.n_newton == fast.n_newton > 0 and ref.n_halved == fast.n_halved == 0
 
 
 @pytest.mark.parametrize("integ", ["sdirk2", "sdirk3", "midpoint"])
 def test_a_whole_implicit_window_in_c_agrees_with_its_steps_in_numpy(monkeypatch, integ):
     """FlyLine.advance_peak: compiled, the window's steps and the fly-speed peak run in C
     (`_chain_c.dirk_window`, the tip's quintic evaluated there); numpy, `advance` with an
-    ``on_step`` peak tracker. Over 3 windows of the shipped kind of line."""
+    ``on_step`` peak tracker. Over 3 windows of the shipped kind of line: the states
+    within the drift `Drift` allows, the peaks within what that drift moves the fly's
+    speed by."""
+    from castsim.services.fly_line.solver import chain
+
     p = bending_line(40, eta=0.05)
-    ref, fast = pair(monkeypatch, p, integrator=integ, dt=1e-3 / 3, newton_tol=1e-13, newton_max_iter=30)
+    kw = dict(dt=1e-3 / 3, newton_tol=1e-13, newton_max_iter=30)
+    ref, fast = pair(monkeypatch, p, integrator=integ, **kw)
+    drift = Drift(_probe(monkeypatch, p), kw["newton_tol"], chain._DIRK[integ])
     sa = sb = LineState.straight(p.n, angle=2.5)
     peaks = []
     for k in range(3):
         traj, *_ = tip_motion(1e-3 * k, 1e-3 * (k + 1))
+        s0, it0 = sa, ref.n_newton
         (sa, pa), (sb, pb) = ref.advance_peak(sa, traj.t_end, traj), fast.advance_peak(sb, traj.t_end, traj)
-        close(sa.phi, sb.phi)
-        close(sa.dphi, sb.dphi)
-        close([sa.work_tip, sa.work_air, sa.work_bend], [sb.work_tip, sb.work_air, sb.work_bend])
-        close(pa, pb)
+        assert ref.n_newton == fast.n_newton
+        states_agree(sa, sb, drift.window(s0, sa, traj, 3, iterations=ref.n_newton - it0, dt=kw["dt"]))
+        assert_within(pa, pb, drift.fly_speed(sa, traj(traj.t_end)[1]), "peak")
         peaks.append(pa)
-        # the peak is over the step ends: at least the window end's fly speed
+        # the peak is over the step ends: at least the window end's fly speed (the same
+        # state and velocity; np.hypot there, np.linalg.norm here: ≤ 2 γ_3 of |v| apart)
         end = float(np.linalg.norm(ref.fly_velocity(sa, traj(traj.t_end)[1])))
-        assert pa >= end * (1 - 1e-12)
+        assert pa >= end * (1 - 6 * EPS / (1 - 3 * EPS))
     assert ref.n_newton == fast.n_newton > 0 and ref.n_steps == fast.n_steps == 9
     assert min(peaks) > 0.0
 
 
 def test_a_failed_step_of_a_window_in_c_is_halved_and_the_window_finished(monkeypatch):
     """Newton allowed 2 iterations at a long step: dirk_window stops at the failing step;
-    it and the rest of the window are halved as the numpy reference does."""
+    it and the rest of the window are halved as the numpy reference does. Within the
+    drift `Drift` allows for the same Newton iterations in both (every iteration
+    counted, the failed attempts' too)."""
+    from castsim.services.fly_line.solver import chain
+
     p = bending_line(20)
     ref, fast = pair(monkeypatch, p, integrator="sdirk2", dt=1e-3, newton_max_iter=2)
     traj, *_ = tip_motion(0.0, 2e-3)
@@ -245,8 +296,11 @@ def test_a_failed_step_of_a_window_in_c_is_halved_and_the_window_finished(monkey
     (sa, pa), (sb, pb) = ref.advance_peak(s0, 2e-3, traj), fast.advance_peak(s0, 2e-3, traj)
     assert ref.n_halved == fast.n_halved > 0
     assert ref.n_newton == fast.n_newton  # the failed step's iterations counted once
-    close(sa.dphi, sb.dphi, 1e-8)  # (Newton stopped at newton_tol = 1e-9 rad)
-    close(pa, pb, 1e-8)
+    drift = Drift(_probe(monkeypatch, p), ref.newton_tol, chain._DIRK["sdirk2"])
+    drift.window(s0, sa, traj, ref.n_steps + ref.n_halved, 1e-3 / 2 ** min(ref.n_halved, 6),
+                 iterations=ref.n_newton, dt=1e-3)
+    assert_within(sa.dphi, sb.dphi, drift.E["dphi"], "dphi")
+    assert_within(pa, pb, drift.fly_speed(sa, traj(2e-3)[1]), "peak")
 
 
 def test_a_window_in_c_that_blows_up_names_the_element_and_time_as_numpy(monkeypatch):
@@ -279,15 +333,22 @@ def test_a_tip_asked_outside_its_window_in_c_names_the_time(monkeypatch):
 
 def test_a_failed_implicit_step_in_c_is_halved_as_in_numpy(monkeypatch):
     """Newton allowed 2 iterations at a long step: stages fail, the step is halved (by
-    the numpy step the compiled one hands it to) alike."""
+    the numpy step the compiled one hands it to) alike; within the drift `Drift`
+    allows for the same Newton iterations in both, as above."""
+    from castsim.services.fly_line.solver import chain
+
     p = bending_line(20)
     ref, fast = pair(monkeypatch, p, integrator="sdirk2", dt=1e-3, newton_max_iter=2)
     traj, *_ = tip_motion(0.0, 2e-3)
     s0 = LineState.straight(p.n, angle=2.5)
     sa, sb = ref.advance(s0, 2e-3, traj), fast.advance(s0, 2e-3, traj)
     assert ref.n_halved == fast.n_halved > 0
-    close(sa.dphi, sb.dphi, 1e-8)  # (Newton stopped at newton_tol = 1e-9 rad)
-    close(sa.work_tip, sb.work_tip, 1e-8)
+    drift = Drift(_probe(monkeypatch, p), ref.newton_tol, chain._DIRK["sdirk2"])
+    assert ref.n_newton == fast.n_newton
+    E = drift.window(s0, sa, traj, ref.n_steps + ref.n_halved, 1e-3 / 2 ** min(ref.n_halved, 6),
+                     iterations=ref.n_newton, dt=1e-3)
+    assert_within(sa.dphi, sb.dphi, E["dphi"], "dphi")
+    assert_within(sa.work_tip, sb.work_tip, E["work_tip"], "work_tip")
 
 
 def test_dense_method_stays_on_numpy(monkeypatch):

@@ -195,7 +195,12 @@ def test_a_checkpoint_crosses_between_the_kernels(monkeypatch):
     """The tangent in RodState (where it was formed) and its in-process factors (LAPACK's
     band LU and 0-based pivots) have one format: a numpy-made checkpoint continues in the
     compiled solver as in the numpy one, with the same reuse of that tangent, and back,
-    with its factors or with the tangent factored again by the solver restoring it."""
+    with its factors or with the tangent factored again by the solver restoring it.
+
+    The tip's position and velocity agree within 3 steps of `_per_step_bound` (the same
+    conditioning argument as the cast above). Given the factors, both continue on them
+    (Newton contracts by far more than TANGENT_RATIO here, 2 iterations a step), so the
+    factors each ends with are a copy of the checkpoint's: bit for bit, by construction."""
     import dataclasses
 
     beam = Beam.from_tubes(paper_rod_sections(), 12)
@@ -206,13 +211,18 @@ def test_a_checkpoint_crosses_between_the_kernels(monkeypatch):
         cp = src.checkpoint()
         assert cp.tangent is not None and cp.tangent[0].shape == (src.model.N,)
         assert cp.factors[0].shape == (16, src.model.N - 3) and cp.factors[1].dtype == np.int32
+        bound = 3 * _per_step_bound(src, TipLoad(src.t, src.t + 1e-3, np.zeros(2), np.zeros(2)), 1e-3 / 3)
         a = src.advance(src.t + 1e-3, 3)
         iters = src.last_newton_iterations
         for state in (cp, dataclasses.replace(cp, factors=None)):
             dst.restore(state)
             b = dst.advance(dst.t + 1e-3, 3)
             assert dst.last_newton_iterations == iters
-            close([s.pos for s in a], [s.pos for s in b])
-            close([s.vel for s in a], [s.vel for s in b])
-            lu_a, lu_b = src.checkpoint().factors[0], dst.checkpoint().factors[0]
-            close(lu_a, lu_b, 1e-8)
+            for what, i in (("pos", 0), ("vel", 1)):
+                x, y = (np.array([getattr(s, what) for s in r]) for r in (a, b))
+                assert float(np.abs(x - y).max()) <= bound[i], (what, float(np.abs(x - y).max()), bound[i])
+                assert bound[i] < 1e-4 * float(np.abs(x).max()), what  # a bound that still tests something
+            if state.factors is not None:
+                for rod in (src, dst):
+                    lu, piv = rod.checkpoint().factors[:2]
+                    assert np.array_equal(lu, cp.factors[0]) and np.array_equal(piv, cp.factors[1])
