@@ -209,7 +209,7 @@ def _check_finite_array(name: str, arr: np.ndarray) -> None:
     if arr.size and not np.isfinite(arr).all():
         bad = np.argwhere(~np.isfinite(arr))[0]
         idx = tuple(int(i) for i in bad)
-        raise ValidationError(f"{name}: non-finite value {arr[idx]!r} at index {idx} (NaN/inf not allowed)", name)
+        raise ValidationError(f"{name}: non-finite value {float(arr[idx])!r} at index {idx} (NaN/inf not allowed)", name)
 
 
 def _check_finite_all(arrays: list[tuple[str, np.ndarray, bytes]]) -> None:

@@ -9,6 +9,8 @@ accepted, so third-party services can join).
     castsim/<run>/<body>/shape               Shape (body: rod | line)
     castsim/<run>/line/diagnostics           LineDiagnostics
     castsim/<run>/orchestrator/status        Status
+    castsim/<run>/recorder/fault             ErrorReply: a data message the recorder found invalid
+                                             (``participant``: who sent it; ``field``, ``window``)
     castsim/<run>/<participant>/ctl          control queryable (Configure/Step/...)
     castsim/<run>/@alive/<participant>       liveliness token
 """
@@ -16,7 +18,9 @@ from __future__ import annotations
 
 import re
 
-from castsim.protocol.messages import LineDiagnostics, Message, Shape, Status, TipForce, TipKinematics
+from castsim.protocol.messages import (
+    ErrorReply, LineDiagnostics, Message, Shape, Status, TipForce, TipKinematics,
+)
 
 PREFIX = "castsim"
 PARTICIPANTS = ("rod", "line", "recorder", "orchestrator")
@@ -70,6 +74,20 @@ def line_diagnostics(run: str) -> str:
 
 def status(run: str) -> str:
     return f"{_base(run)}/orchestrator/status"
+
+
+def fault(run: str) -> str:
+    return f"{_base(run)}/recorder/fault"
+
+
+def data_types(run: str) -> dict[str, str]:
+    """The run's data keys -> the type tag each one carries; a sample on any other key
+    under ``castsim/<run>/`` (liveliness tokens aside) is on a wrong key."""
+    return {
+        tip(run): TipKinematics.TYPE, tip_force(run): TipForce.TYPE, relaxed_force(run): TipForce.TYPE,
+        shape(run, "rod"): Shape.TYPE, shape(run, "line"): Shape.TYPE,
+        line_diagnostics(run): LineDiagnostics.TYPE, status(run): Status.TYPE, fault(run): ErrorReply.TYPE,
+    }
 
 
 def ctl(run: str, participant: str) -> str:
