@@ -11,15 +11,24 @@ verbatim to an MCAP file (`castsim.recorder.writer.McapRecorder`). Declares the 
 - ``Finish``: drains (until the counts its attachment's ``expected`` names are written,
   at most ``DRAIN_EXPECTED_MAX`` s; without them until ``DRAIN_QUIET`` s without a
   sample, at most ``DRAIN_MAX`` s), finalizes the file, replies ``Ack(info={"messages":
-  N, "path": P, "undecodable": U, "written": {key: count}, "foreign": {key: refused}})``
-  and exits 0.
+  N, "path": P, "undecodable": U, "invalid": I, "written": {key: count}, "foreign":
+  {key: refused}})`` (with ``"invalid_first"`` when I > 0) and exits 0.
 - Data on a participant's key is accepted only from the session the Configure's
   ``section["sources"]`` names for it; Configure/Finish only with the token of the
   orchestrator that configured the recorder first (``castsim.protocol.attachment``;
   docs/README-deploy.md, "Who may speak for a run").
 - anything else: ErrorReply (code "state": the recorder does not step).
 
-SIGINT/SIGTERM/SIGHUP finalize the file and exit 0. A payload the codec rejects is still
+Every sample is checked as it is written (`castsim.protocol.dataplane.check_sample`:
+its schema, finite values, shapes, a key of the run carrying its type). One that fails
+is still written verbatim on its key's channel (the evidence), counted (``invalid``)
+and logged, and the first ones (`FAULTS_PUBLISHED`) are published at once on
+``keys.fault(run)`` as an ErrorReply naming the participant that sent it (by its
+session, else the key's), the field, the window and t; ``message`` starts with the
+key. The orchestrator fails the run on it. A recording holding such a sample never
+ends as "completed": its provenance ``ending`` says ``failed: <the first>``.
+
+SIGINT/SIGTERM/SIGHUP finalize the file and exit 0. A payload the codec rejects is thus
 written on its key's channel, counted and logged; one whose time cannot be a log time
 is recorded at the latest sim time and counted (``odd_times``); the recorder keeps
 running (see `castsim.recorder.writer`). The file cannot be written (disk full): one
@@ -32,6 +41,7 @@ import argparse
 import collections
 import contextlib
 import logging
+import math
 import queue
 import signal
 import sys
@@ -43,7 +53,7 @@ from typing import Any
 
 import zenoh
 
-from castsim.protocol import codec, keys
+from castsim.protocol import codec, dataplane, keys
 from castsim.protocol.attachment import decode_attachment
 from castsim.protocol.errors import DecodeError, ProtocolError, VersionError
 from castsim.protocol.messages import Ack, Configure, ErrorReply, Finish, Message
@@ -61,6 +71,7 @@ PARTICIPANT = "recorder"
 DRAIN_QUIET = 0.2  # s without a sample that ends the Finish drain
 DRAIN_MAX = 2.0  # s: the drain never takes longer
 DRAIN_EXPECTED_MAX = 10.0  # s: the longest wait for the counts a Finish names
+FAULTS_PUBLISHED = 10  # invalid samples published on keys.fault(run) at most (the first matters)
 
 
 def scenario_name(toml_text: str, fallback: str = "") -> str:
@@ -80,7 +91,7 @@ QUEUE_BYTES = 16 << 20  # payload bytes waiting for the writer at most (back-pre
 
 
 class _BoundedQueue:
-    """FIFO of (key, payload, wall ns) holding at most ``max_bytes`` payload bytes:
+    """FIFO of (key, payload, wall ns, source session) holding at most ``max_bytes`` payload bytes:
     ``put`` blocks the Zenoh callback thread while it is full, so a fast publisher
     (congestion control BLOCK) is slowed down to the writer's pace instead of the
     recorder's memory growing. One item larger than the bound is let through alone.
@@ -88,13 +99,13 @@ class _BoundedQueue:
 
     def __init__(self, max_bytes: int) -> None:
         self.max_bytes = int(max_bytes)
-        self._items: collections.deque[tuple[str, bytes, int]] = collections.deque()
+        self._items: collections.deque[tuple[str, bytes, int, str]] = collections.deque()
         self._bytes = 0
         self.peak_bytes = 0
         self._cond = threading.Condition()
         self._released = False
 
-    def put(self, item: tuple[str, bytes, int]) -> None:
+    def put(self, item: tuple[str, bytes, int, str]) -> None:
         size = len(item[1])
         with self._cond:
             while (self._items and self._bytes + size > self.max_bytes and not self._released):
@@ -104,7 +115,7 @@ class _BoundedQueue:
             self.peak_bytes = max(self.peak_bytes, self._bytes)
             self._cond.notify_all()
 
-    def get(self, timeout: float = 0.0) -> tuple[str, bytes, int]:
+    def get(self, timeout: float = 0.0) -> tuple[str, bytes, int, str]:
         """The oldest item; waits up to ``timeout`` s; raises queue.Empty."""
         with self._cond:
             if not self._items and timeout > 0:
@@ -116,7 +127,7 @@ class _BoundedQueue:
             self._cond.notify_all()
             return item
 
-    def get_nowait(self) -> tuple[str, bytes, int]:
+    def get_nowait(self) -> tuple[str, bytes, int, str]:
         return self.get(0.0)
 
     def release(self) -> None:
@@ -154,6 +165,9 @@ class RecorderService:
         self.ended_by = ""
         self._provenance_written = False
         self._init_acceptance()
+        self.invalid = 0  # samples that fail dataplane.check_sample
+        self._first_invalid: ErrorReply | None = None
+        self._fault_pub = None  # publisher on keys.fault(run), while the session is open
 
     def stop(self) -> None:
         self._stop.set()
@@ -168,7 +182,8 @@ class RecorderService:
             return
         if not self._accept_sample(key, sample):
             return
-        self._samples.put((key, sample.payload.to_bytes(), time.time_ns()))
+        ts = sample.timestamp
+        self._samples.put((key, sample.payload.to_bytes(), time.time_ns(), str(ts.get_id()) if ts is not None else ""))
 
     # -------------------------------------------------------------------- main thread
     def _write_pending(self, timeout: float) -> int:
@@ -180,9 +195,10 @@ class RecorderService:
         except queue.Empty:
             return 0
         while True:
-            key, payload, wall_ns = item
+            key, payload, wall_ns, source = item
             try:
-                self.recorder.write(key, payload, publish_time_ns=wall_ns)  # logs an undecodable one
+                msg = self._check(key, payload, source)
+                self.recorder.write(key, payload, publish_time_ns=wall_ns, decoded=msg)  # logs an undecodable one
             except RecorderError:
                 raise  # the file cannot be written (disk full ...): the recording ends
             except Exception as exc:  # noqa: BLE001 - no input may end the recording
@@ -193,6 +209,50 @@ class RecorderService:
                 item = self._samples.get_nowait()
             except queue.Empty:
                 return n
+
+    def _check(self, key: str, payload: bytes, source: str) -> Message | None:
+        """The decoded message when ``payload`` is valid on ``key``, else None (and the
+        fault counted and published)."""
+        try:
+            msg = codec.decode(payload)
+        except ProtocolError as exc:
+            self._fault(key, payload, source, exc, None)
+            return None
+        try:
+            dataplane.check_key(self.run_id, key, msg)
+        except ProtocolError as exc:
+            self._fault(key, payload, source, exc, msg)
+        return msg
+
+    def _fault(self, key: str, payload: bytes, source: str, exc: ProtocolError, msg: Message | None) -> None:
+        window, t = dataplane.where(payload)
+        code = ("decode" if isinstance(exc, DecodeError) else "version" if isinstance(exc, VersionError)
+                else "validation")
+        note = ErrorReply(participant=self._sender(source, key), code=code, field=exc.field,
+                          message=f"{dataplane.printable(key)}: {dataplane.printable(exc, 800)}",
+                          window=-1 if window is None else window, t=math.nan if t is None else t)
+        self.invalid += 1
+        if self._first_invalid is None:
+            self._first_invalid = note
+        if self.invalid <= FAULTS_PUBLISHED or self.invalid % 1000 == 0:  # a flood is not a log flood
+            log.warning("invalid message from %s: %s (window %s; %d such)", note.participant, note.message,
+                        note.window, self.invalid)
+        if self.invalid <= FAULTS_PUBLISHED and self._fault_pub is not None:
+            try:
+                self._fault_pub.put(codec.encode(note))
+            except Exception as exc2:  # noqa: BLE001 - the count still fails the run at Finish
+                log.warning("could not publish the fault on %s: %s", keys.fault(self.run_id), exc2)
+
+    def _sender(self, source: str, key: str) -> str:
+        """The run participant whose session ``source`` is, else the participant part of ``key``."""
+        for name, sid in self._sources.items():
+            if sid == source:
+                return name
+        parts = key.split("/")
+        name = parts[2] if len(parts) > 3 and parts[0] == keys.PREFIX and parts[1] == self.run_id else ""
+        if name and not self._sources:
+            return dataplane.printable(name, 64)
+        return f"session {dataplane.printable(source, 64)}" if source else "a session without a timestamp id"
 
     def _drain(self) -> None:
         start = quiet_since = time.monotonic()
@@ -393,14 +453,24 @@ class RecorderService:
         if not rec.closed:
             if rec.failed is None:
                 rec.add_metadata("recording", {"messages": rec.message_count, "undecodable": rec.undecodable,
-                                               "odd_times": rec.odd_times, "rejected": rec.rejected,
-                                               "ended_by": reason})
-            rec.close(ending=reason.removeprefix("finish: "))
+                                               "invalid": self.invalid, "odd_times": rec.odd_times,
+                                               "rejected": rec.rejected, "ended_by": reason})
+            ending = reason.removeprefix("finish: ")
+            first = self._first_invalid
+            if ending == "completed" and first is not None:  # never "completed" with invalid messages in it
+                ending = f"failed: {self.invalid} invalid message(s), the first from {first.participant}: {first.message}"
+            rec.close(ending=ending)
             self.ended_by = reason
             log.info("recorded %d messages (%d undecodable) on %d channels to %s (%s)",
                      rec.message_count, rec.undecodable, len(rec.counts), self.out, reason)
-        return {"messages": rec.message_count, "undecodable": rec.undecodable, "odd_times": rec.odd_times,
-                "rejected": rec.rejected, "path": str(self.out)}
+        info: dict[str, Any] = {"messages": rec.message_count, "undecodable": rec.undecodable,
+                                "invalid": self.invalid, "odd_times": rec.odd_times, "rejected": rec.rejected,
+                                "path": str(self.out)}
+        first = self._first_invalid
+        if first is not None:
+            info["invalid_first"] = {"participant": first.participant, "field": first.field,
+                                     "message": first.message, "window": first.window, "t": first.t}
+        return info
 
     def run(self) -> int:
         self.recorder = McapRecorder(self.out, run=self.run_id, **self._writer_args)  # type: ignore[arg-type]
@@ -417,6 +487,11 @@ class RecorderService:
                     declared.enter_context(session.declare_subscriber(keys.run_root(self.run_id), self._on_sample))
                     qbl = declared.enter_context(session.declare_queryable(
                         keys.ctl(self.run_id, PARTICIPANT), zenoh.handlers.FifoChannel(64)))
+                    # REMOTE: the recorder's own subscriber does not get (nor record) its notices
+                    self._fault_pub = declared.enter_context(session.declare_publisher(
+                        keys.fault(self.run_id), congestion_control=zenoh.CongestionControl.BLOCK,
+                        express=True, allowed_destination=zenoh.Locality.REMOTE))
+                    declared.callback(setattr, self, "_fault_pub", None)
                     declared.enter_context(session.liveliness().declare_token(keys.alive(self.run_id, PARTICIPANT)))
                     # released first on the way out, before the undeclares: nothing more is
                     # written, and a callback blocked on the full queue must not block them

@@ -303,15 +303,21 @@ class McapRecorder:
         *,
         log_time_ns: int | None = None,
         publish_time_ns: int | None = None,
+        decoded=None,
     ) -> None:
         """Write ``payload`` verbatim on the channel of ``key``.
 
         ``log_time_ns`` defaults to the payload's sim time (or the latest seen);
-        ``publish_time_ns`` to the wall clock now.
+        ``publish_time_ns`` to the wall clock now. ``decoded``: the message ``codec.decode``
+        made of ``payload``, when the caller decoded it already (it is not decoded again).
         """
         self._check_open()
         payload = bytes(payload)
-        type_tag, t, valid, msg = self._classify(payload)
+        if decoded is not None:
+            t = getattr(decoded, "t", None)
+            type_tag, t, valid, msg = decoded.TYPE, _finite(getattr(decoded, "t0", None) if t is None else t), True, decoded
+        else:
+            type_tag, t, valid, msg = self._classify(payload)
         written = self._write(key, payload, type_tag, t, valid, log_time_ns, publish_time_ns)
         if written and msg is not None and self._keep:
             self._keep_message(key, msg)

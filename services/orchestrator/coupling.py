@@ -272,9 +272,24 @@ def run_cast(
         raise
     cast.close()
     if finish:
-        rod_ack = rod.finish("completed")
-        result = dataclasses.replace(result, rod_energy=rod_books(getattr(rod_ack, "info", None)))
-        line.finish("completed")
+        try:
+            rod_ack = rod.finish("completed")
+            result = dataclasses.replace(result, rod_energy=rod_books(getattr(rod_ack, "info", None)))
+            line.finish("completed")
+            for p in (rod, line):  # bad data seen since the last window's check (a second reply to its Step)
+                p.check(liveliness=False)
+        except BaseException as exc:
+            if on_error is not None:
+                try:
+                    on_error(exc)
+                except Exception:
+                    pass
+            if recorder is not None and finish_on_failure:
+                try:
+                    recorder.finish(f"failed: {exc}")
+                except Exception:  # best effort: the run has already failed
+                    pass
+            raise
         if recorder is not None:
             expected = {**own.as_dict(), **rod.published_counts(), **line.published_counts()}
             ack = finish_recorder(recorder, expected, window=cast.last_window, t=cast.t_end)

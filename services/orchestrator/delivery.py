@@ -16,7 +16,8 @@ import collections
 from typing import Any, Mapping
 
 from castsim.protocol import keys
-from castsim.services.orchestrator.errors import DataLoss, ForeignPublisher
+from castsim.protocol.dataplane import printable
+from castsim.services.orchestrator.errors import BadData, DataLoss, ForeignPublisher
 from castsim.services.orchestrator.proxy import ParticipantFailed, ParticipantProxy
 
 __all__ = ["PublishedCounts", "check_delivery", "finish_recorder"]
@@ -67,12 +68,16 @@ def check_delivery(published: Mapping[str, int], written: Mapping[str, Any], *,
 
 def finish_recorder(recorder: ParticipantProxy, expected: Mapping[str, int], *,
                     window: int | None, t: float | None):
-    """Finish ``recorder`` with the published counts, then audit its Ack: anything it
-    refused (``info["foreign"]``) is `ForeignPublisher`; with counts expected, a missing
+    """Finish ``recorder`` with the published counts, then audit its Ack: an invalid
+    message it recorded (``info["invalid"]`` > 0, the first in ``info["invalid_first"]``)
+    is `BadData`; anything it refused (``info["foreign"]``) is `ForeignPublisher`; with counts expected, a missing
     ``info["written"]`` is `ParticipantFailed` and a shortfall `DataLoss`. Returns the
     Ack."""
     ack = recorder.finish_recording("completed", dict(expected))
     recorder.check(window, t, liveliness=False)  # its token goes: it exits after Finish
+    invalid = ack.info.get("invalid")
+    if isinstance(invalid, int) and not isinstance(invalid, bool) and invalid > 0:
+        raise _bad_data(ack.info.get("invalid_first"), invalid, recorder.name)
     refused = ack.info.get("foreign")
     if isinstance(refused, Mapping) and refused:
         key, count = max(refused.items(), key=lambda kv: kv[1] if isinstance(kv[1], int) else 0)
@@ -86,3 +91,16 @@ def finish_recorder(recorder: ParticipantProxy, expected: Mapping[str, int], *,
                                     "whether the recording holds every message")
         check_delivery(expected, written, window=window, t=t)
     return ack
+
+
+def _bad_data(first: Any, count: int, recorder: str) -> BadData:
+    """`BadData` from a recorder's Finish Ack ``info["invalid_first"]`` (a map, unchecked)."""
+    first = first if isinstance(first, Mapping) else {}
+    who, text = first.get("participant"), first.get("message")
+    w, t = first.get("window"), first.get("t")
+    return BadData(printable(who, 80) if isinstance(who, str) else "?",
+                   (printable(text, 1200) if isinstance(text, str) else "an invalid message")
+                   + (f" ({count} invalid messages in all)" if count > 1 else ""),
+                   window=w if isinstance(w, int) and not isinstance(w, bool) and w >= 0 else None,
+                   t=float(t) if isinstance(t, (int, float)) and not isinstance(t, bool) else None,
+                   found_by=recorder)

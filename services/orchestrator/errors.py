@@ -12,7 +12,7 @@ import numpy as np
 from castsim.errors import SimulationError
 
 __all__ = ["CouplingError", "CouplingDiverged", "NotConverged", "ForeignPublisher", "DuplicateRun",
-           "DataLoss"]
+           "DataLoss", "BadData"]
 
 
 class CouplingError(SimulationError):
@@ -90,3 +90,21 @@ class DataLoss(SimulationError):
         super().__init__("the recorder lost messages: " + "; ".join(parts),
                          participant="recorder", window=window, t=t)
 
+
+class BadData(SimulationError):
+    """A participant sent a message that breaks the protocol: a data message that is not
+    valid against its schema (NaN/inf, shape, type, a key that is not the run's; see
+    `castsim.protocol.dataplane`), or a second reply to one query. ``reason`` starts with
+    the key and the field ("castsim/r/line/shape: Shape.positions: non-finite value ...");
+    ``window``/``t``: the bad message's (None when it does not say); ``found_by``: who
+    found it ("recorder"; "" for the orchestrator itself). Not a restartable failure: the
+    same participant would send it again."""
+
+    def __init__(self, participant: str, reason: str, *, window: int | None = None,
+                 t: float | None = None, found_by: str = "") -> None:
+        at = (f" at window {int(window)}" if window is not None and int(window) >= 0 else " (window unknown)")
+        when = f" (t = {float(t):.4f} s)" if t is not None and math.isfinite(float(t)) else ""
+        by = f" (found by the {found_by})" if found_by else ""
+        super().__init__(f"participant '{participant}' sent bad data{at}{when}: {reason}{by}",
+                         participant=participant, window=window, t=t)
+        self.reason = reason

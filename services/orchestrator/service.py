@@ -16,8 +16,11 @@ Output: with --progress-json, one JSON object per line on stdout: ``{"type": "st
 ``{"type": "summary", **CastResult.to_dict()}`` or ``{"type": "error", "message": ...,
 "participant": ..., "window": ..., "t": ...}``; without it a human summary on stdout
 and errors on stderr. Exit code 0 only when the run completed and the recorder (if any)
-acknowledged Finish; 1 on any failure (missing participant, lost token, step timeout,
-error reply, diverged or unconverged coupling, invalid scenario).
+acknowledged Finish with no invalid message recorded; 1 on any failure (missing
+participant, lost token, step timeout, error reply, diverged or unconverged coupling,
+invalid scenario, bad data: an invalid data message — NaN/inf, shape, type, a key not
+the run's — or a second reply to one request, named with participant, key, field and
+window within 0.1 s of the orchestrator or recorder receiving it).
 
 --on-failure abort (default) sends Finish(reason="failed: ...") to the participants
 still reachable when the run fails, so they exit and the recording is finalized;
@@ -213,6 +216,7 @@ def run_service(args: argparse.Namespace) -> int:
 
     from castsim.services.orchestrator.coupling import CHECKPOINT_EVERY, RESTART_TIMEOUT, run_cast
     from castsim.services.orchestrator.zenoh_proxy import LivelinessMonitor, ZenohProxy, wait_for_participants
+    from castsim.services.orchestrator.faults import FaultBoard
 
     def on_signal(signum, _frame):
         raise _Interrupted(signum)
@@ -226,12 +230,15 @@ def run_service(args: argparse.Namespace) -> int:
             wait_for_participants(session, run, names, timeout=args.wait_timeout)
             monitor = stack.enter_context(LivelinessMonitor(session, run))
             timeout = scenario.coupling.step_timeout
-            rod = stack.enter_context(ZenohProxy(session, run, "rod", "rod", timeout=timeout, monitor=monitor))
-            line = stack.enter_context(ZenohProxy(session, run, "line", "line", timeout=timeout, monitor=monitor))
+            faults = FaultBoard()  # bad data found by any proxy (or the recorder) stops every one
+            rod = stack.enter_context(ZenohProxy(session, run, "rod", "rod", timeout=timeout, monitor=monitor,
+                                                 faults=faults))
+            line = stack.enter_context(ZenohProxy(session, run, "line", "line", timeout=timeout, monitor=monitor,
+                                                  faults=faults))
             recorder = None
             if not args.no_recorder:
-                recorder = stack.enter_context(
-                    ZenohProxy(session, run, "recorder", "recorder", timeout=timeout, monitor=monitor))
+                recorder = stack.enter_context(ZenohProxy(session, run, "recorder", "recorder", timeout=timeout,
+                                                          monitor=monitor, faults=faults))
             # RELIABLE + BLOCK: the recorder must get every message (the delivery barrier
             # counts them); under load the default (drop) lost status messages
             pub_status = stack.enter_context(session.declare_publisher(

@@ -14,6 +14,14 @@ participant service (`castsim.services.participant`) by query/reply and subscrip
   ``start_step``/``finish_step`` split a step so that several can be outstanding (the
   one-way run-ahead of `coupling.run_cast`); the participant answers them in order.
 
+Bad data (docs/README-deploy.md, fault matrix): every sample collected is checked with
+`castsim.protocol.dataplane.check_sample` (schema, finite values, shapes, key and type);
+one that fails, a second reply to one query, or a fault the recorder publishes on
+``keys.fault(run)`` (it checks every sample of the run, Shapes and wrong keys included)
+is a `BadData` naming participant, key, field and window, reported on the run's
+`faults.FaultBoard`: every proxy sharing it raises it at its next wait (within 0.1 s)
+or ``check``. A Finish is never cut short by it (it ends a failed run too).
+
 Latency: control queries go out ``express`` (not held back by zenoh's tx batching);
 the participant answers express too (`castsim.services.participant`).
 
@@ -25,6 +33,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import math
 import secrets
 import sys
 import threading
@@ -33,14 +42,15 @@ from typing import Callable, Iterable, Sequence
 
 import zenoh
 
-from castsim.protocol import codec, keys
+from castsim.protocol import codec, dataplane, keys
 from castsim.protocol.errors import ProtocolError
 from castsim.protocol.messages import (
     Ack, Checkpoint, Configure, ErrorReply, Finish, Message, Restore, Step,
 )
 from castsim.protocol.attachment import encode_attachment
 from castsim.services.orchestrator.delivery import PublishedCounts
-from castsim.services.orchestrator.errors import DuplicateRun, ForeignPublisher
+from castsim.services.orchestrator.errors import BadData, DuplicateRun, ForeignPublisher
+from castsim.services.orchestrator.faults import FaultBoard
 from castsim.services.orchestrator.proxy import ParticipantFailed, ParticipantProxy
 from castsim.errors import SimulationError
 from castsim.services.participant import single_thread_blas
@@ -54,6 +64,7 @@ _GRACE = 0.3
 _FINISH_GRACE = 2.0
 _SWITCH_INTERVAL = 2e-4  # s
 _EARLY_MAX = 1000  # samples held for the source check before the participant's session is known
+_EARLY_FAULTS = 16  # recorder fault notices held until the recorder's session is known
 
 
 class MissingParticipants(SimulationError):
@@ -190,25 +201,33 @@ SHAPE_KEYS = {"rod": lambda run: [keys.shape(run, "rod")], "line": lambda run: [
 
 
 class _Query:
-    """One control query in flight: its replies and whether zenoh has ended it."""
+    """One control query in flight: its replies and whether zenoh has ended it.
+    ``on_duplicate(query)``: called when one session replies a second time."""
 
-    __slots__ = ("msg", "replies", "done", "released", "_cond", "on_replier")
+    __slots__ = ("msg", "replies", "done", "released", "_cond", "on_replier", "on_duplicate", "_from")
 
-    def __init__(self, msg: Message, cond: threading.Condition, on_replier=None) -> None:
+    def __init__(self, msg: Message, cond: threading.Condition, on_replier=None, on_duplicate=None) -> None:
         self.msg = msg
         self.on_replier = on_replier
+        self.on_duplicate = on_duplicate
         self.replies: collections.deque = collections.deque()
         self.done = False
         self.released = False
         self._cond = cond
+        self._from: set[str] = set()  # the sessions that replied
 
     def on_reply(self, reply: zenoh.Reply) -> None:
+        rid = reply.replier_id
+        zid = str(rid.zid) if rid is not None else ""  # none: zenoh's own (timeout) reply
         with self._cond:
+            again = bool(zid) and zid in self._from
+            self._from.add(zid)
             self.replies.append(reply)
             self._cond.notify_all()
         if self.on_replier is not None:
-            rid = reply.replier_id
-            self.on_replier(str(rid.zid) if rid is not None else "")
+            self.on_replier(zid)
+        if again and self.on_duplicate is not None:
+            self.on_duplicate(self)
 
     def on_final(self) -> None:
         with self._cond:
@@ -224,7 +243,7 @@ class ZenohProxy(ParticipantProxy):
 
     def __init__(self, session: zenoh.Session, run: str, name: str, role: str, *,
                  timeout: float = 30.0, monitor: LivelinessMonitor | None = None,
-                 shapes: bool = False) -> None:
+                 shapes: bool = False, faults: FaultBoard | None = None) -> None:
         if role not in DATA_KEYS:
             raise ValueError(f"role {role!r} is invalid: must be one of {', '.join(DATA_KEYS)}")
         self.session = session
@@ -237,17 +256,22 @@ class ZenohProxy(ParticipantProxy):
         # everything this proxy declares, released in reverse by close(); a failure
         # half-way through __init__ releases what was declared so far
         with contextlib.ExitStack() as stack:
-            self._declare(session, monitor, stack)
+            self._declare(session, monitor, faults, stack)
             self._resources = stack.pop_all()
         self._closed = False
 
-    def _declare(self, session: zenoh.Session, monitor: LivelinessMonitor | None, stack: contextlib.ExitStack) -> None:
+    def _declare(self, session: zenoh.Session, monitor: LivelinessMonitor | None,
+                 faults: FaultBoard | None, stack: contextlib.ExitStack) -> None:
         """The rest of __init__: state, and every declaration entered into ``stack``."""
         run = self.run
         self.monitor = monitor if monitor is not None else stack.enter_context(LivelinessMonitor(session, run))
         self._cond = threading.Condition()
         self.monitor.add_listener(self._on_liveliness)
         stack.callback(self.monitor.remove_listener, self._on_liveliness)
+        self.faults = faults if faults is not None else FaultBoard()  # the run's first bad data
+        self.faults.add_listener(self._cond)
+        stack.callback(self.faults.remove_listener, self._cond)
+        self._early_faults: list[tuple[str, bytes]] = []  # (source, payload) before the recorder's session is known
         self._collecting: dict[int, int] = {}  # window -> outstanding steps waiting for its data
         self._raw: list[tuple[str, bytes]] = []  # samples received, not yet decoded
         self._inbox: dict[int, list[Message]] = {}  # decoded samples per outstanding window
@@ -276,6 +300,9 @@ class ZenohProxy(ParticipantProxy):
         self._subs = [stack.enter_context(_quiet(
             session.declare_subscriber(k, zenoh.handlers.Callback(self._on_data, indirect=False))))
             for k in DATA_KEYS[self.role](run) + (SHAPE_KEYS[self.role](run) if self.shapes else [])]
+        if self.role == "recorder":  # the faults it finds in the run's data
+            self._subs.append(stack.enter_context(_quiet(session.declare_subscriber(
+                keys.fault(run), zenoh.handlers.Callback(self._on_fault, indirect=False)))))
 
     def _declare_querier(self):
         return self.session.declare_querier(
@@ -332,14 +359,54 @@ class ZenohProxy(ParticipantProxy):
             raw, self._raw = self._raw, []
         for key, data in raw:
             try:
-                msg = codec.decode(data)
+                msg = dataplane.check_sample(self.run, key, data)
             except ProtocolError as exc:
-                print(f"castsim orchestrator [{self.run}]: ignored a malformed sample on {key} "
-                      f"({exc.field}): {exc}", file=sys.stderr, flush=True)
-                continue
+                window, t = dataplane.where(data)
+                bad = BadData(self.name, f"{key}: {dataplane.printable(exc, 800)}", window=window, t=t)
+                self.faults.report(bad)
+                raise bad from None
             box = self._inbox.get(getattr(msg, "window", None))
             if box is not None:
                 box.append(msg)
+
+    def _on_fault(self, sample: zenoh.Sample) -> None:
+        """A fault notice on ``keys.fault(run)``: taken from the recorder's session only."""
+        ts = sample.timestamp
+        source = str(ts.get_id()) if ts is not None else ""
+        data = sample.payload.to_bytes()
+        with self._cond:
+            if self.owner is None:  # not pinned yet: judged when it is (`_on_replier`)
+                if len(self._early_faults) < _EARLY_FAULTS:
+                    self._early_faults.append((source, data))
+                return
+        self._take_fault(source, data)
+
+    def _take_fault(self, source: str, data: bytes) -> None:
+        key = keys.fault(self.run)
+        if source != self.owner:
+            with self._cond:
+                self._foreign[(key, source)] += 1
+                self._cond.notify_all()
+            return
+        try:
+            note = codec.decode(data, expect=ErrorReply)
+        except ProtocolError as exc:
+            bad = BadData(self.name, f"{key}: an unreadable fault notice: {dataplane.printable(exc, 800)}")
+        else:
+            bad = BadData(dataplane.printable(note.participant, 80), dataplane.printable(note.message, 1200),
+                          window=note.window if note.window >= 0 else None,
+                          t=note.t if math.isfinite(note.t) else None, found_by=self.name)
+        self.faults.report(bad)
+
+    def _on_duplicate(self, q: "_Query") -> None:
+        """A second reply from one session to query ``q`` (zenoh's thread)."""
+        m = q.msg
+        window = m.window if isinstance(m, (Step, Checkpoint, Restore)) else None  # Configure.window: a duration
+        it = f", iteration {m.iteration}" if isinstance(m, Step) else ""
+        at = f" (window {window}{it})" if window is not None else ""
+        self.faults.report(BadData(
+            self.name, f"{keys.ctl(self.run, self.name)}: reply: a second reply to {m.TYPE}{at}; "
+            "a participant answers each query exactly once", window=window, t=getattr(m, "t0", None)))
 
     # -- control plane
     def _fail(self, window: int, t: float, reason: str) -> ParticipantFailed:
@@ -362,7 +429,7 @@ class ZenohProxy(ParticipantProxy):
         if self._closed:
             raise self._fail(window, t, "proxy closed")
         self._check_alive(window, t)
-        q = _Query(msg, self._cond, self._on_replier)
+        q = _Query(msg, self._cond, self._on_replier, self._on_duplicate)
         self.sent[msg.TYPE] += 1
         # indirect=False: run in zenoh's thread (the callbacks only append and notify);
         # an indirect callback starts a Python thread per query (~3 ms), and a FIFO
@@ -380,11 +447,14 @@ class ZenohProxy(ParticipantProxy):
         grace_until: list[float] = []
         grace = _FINISH_GRACE if isinstance(msg, Finish) else _GRACE
         drain = isinstance(msg, Step)
+        faults = None if isinstance(msg, Finish) else self.faults  # a Finish also ends a failed run
         cond = self._cond
         with cond:
             while not replies:
                 if q.done:
                     break
+                if faults is not None:
+                    faults.raise_first()
                 if drain and self._raw:  # decode data published ahead of the Ack meanwhile
                     cond.release()
                     try:
@@ -406,6 +476,8 @@ class ZenohProxy(ParticipantProxy):
                     cond.wait(0.02)
             self._check_alive(window, t)
             raise self._fail(window, t, f"no reply to {msg.TYPE}: nothing answers on {keys.ctl(self.run, self.name)}")
+        if faults is not None:  # e.g. a second reply to the previous query, which came before this one
+            faults.raise_first()
         reply = replies[0]
         if reply.ok is None:
             err = reply.err
@@ -433,19 +505,24 @@ class ZenohProxy(ParticipantProxy):
     def _on_replier(self, zid: str) -> None:
         with self._cond:
             self._repliers.add(zid)
+            early_faults: list[tuple[str, bytes]] = []
             if self.owner is None and zid:
                 self.owner = zid
                 early, self._early = self._early, []
                 for key, source in early:
                     if source != zid:
                         self._foreign[(key, source)] += 1
+                early_faults, self._early_faults = self._early_faults, []
             self._cond.notify_all()
+        for source, data in early_faults:
+            self._take_fault(source, data)
 
     def check(self, window: int | None = None, t: float | None = None, *, liveliness: bool = True) -> None:
         """Raise `DuplicateRun` when two sessions answered this participant's control
-        key, `ForeignPublisher` when another session published on its data keys, and
-        `ParticipantFailed` when its liveliness token was lost since it was configured
-        (even if it came back: a recorder that lost its session lost messages too)."""
+        key, `ForeignPublisher` when another session published on its data keys, the run's
+        first `BadData` (its `faults` board), and `ParticipantFailed` when its liveliness
+        token was lost since it was configured (even if it came back: a recorder that lost
+        its session lost messages too)."""
         if window is not None:  # where the run is: a recorder's own Acks say window -1
             self._where = (int(window), float(t) if t is not None else self.last_t)
         w, t = self._position()
@@ -460,6 +537,7 @@ class ZenohProxy(ParticipantProxy):
             if source and source in repliers:
                 raise DuplicateRun(self.run, key, [owner or "?", source], self.name, window=w, t=t)
             raise ForeignPublisher(key, source, owner or "", self.name, window=w, t=t, count=count)
+        self.faults.raise_first()
         if liveliness and self.monitor.losses(self.name) > self._losses_base:
             raise self._fail(w if w is not None else -1, t if t is not None else 0.0,
                              f"liveliness token lost ({keys.alive(self.run, self.name)})")
@@ -557,6 +635,7 @@ class ZenohProxy(ParticipantProxy):
             grace_until: list[float] = []
             done: list[Message] = []
             while True:
+                self.faults.raise_first()
                 self._drain()
                 while per_window:
                     got = self._match(per_window[0][1], msg, per_window[0][0])
