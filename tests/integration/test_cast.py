@@ -264,17 +264,14 @@ def test_malformed_messages_mid_run_get_error_replies_and_the_run_completes(cast
         bad = msgpack.packb({"v": 1, "type": "step", "window": 3, "iteration": 0, "t0": 0.003})
         e2 = _query(s, keys.ctl("mal", "rod"), bad)
         assert isinstance(e2, ErrorReply) and e2.code == "validation" and e2.field.endswith("dt"), e2
-        # garbage under the run's root on a key no participant owns: the recorder keeps it
-        # verbatim (garbage on a participant's own key is a foreign publisher, which ends
-        # the run: tests/integration/test_sources.py)
-        s.put("castsim/mal/probe/garbage", b"\x00\x01garbage")
+        # (garbage published under the run's root, on any key, ends the run:
+        # tests/integration/test_bad_data.py)
     out, err = p.communicate(timeout=120)
     assert p.returncode == 0, err[-3000:]
     doc = json.loads(out)
     assert doc["ok"] and doc["windows"] == 4000
     rec = Recording.open(tmp_path / "mal.mcap")
-    assert rec.undecodable("castsim/mal/probe/garbage") == 1
-    assert rec.undecodable(keys.tip("mal")) == 0
+    assert sum(rec.undecodable(k) for k in rec.keys()) == 0
     assert len(rec.tip()["window"]) == 4000
 
 

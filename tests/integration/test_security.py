@@ -151,12 +151,15 @@ def test_authenticated_cast_completes_and_intruders_cannot_join(pki, tls_router,
         cwd=tmp_path, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True)
     try:
-        # an authenticated client joins, sees the run and publishes a probe into it
+        # an authenticated client joins, sees the run and reaches its participants (a
+        # probe *published* under the run's root would end it as bad data: test_bad_data.py)
         seen = threading.Event()
         with (open_session(client(pki, endpoint, connect_timeout=10)) as friend,
               friend.declare_subscriber(keys.status(run), lambda _s: seen.set())):
             assert seen.wait(60), "no status from the secured run"
-            friend.put(f"castsim/{run}/probe/friend", b"authenticated")
+            tokens = {keys.participant_of_alive(str(r.ok.key_expr))
+                      for r in friend.liveliness().get(keys.alive_all(run), timeout=5.0) if r.ok is not None}
+            assert {"rod", "line", "recorder", "orchestrator"} <= tokens, tokens
 
             intruders = {
                 "plain tcp": ZenohSettings(mode="client", connect=(f"tcp/127.0.0.1:{port}",), connect_timeout=1.5),
@@ -195,7 +198,6 @@ def test_authenticated_cast_completes_and_intruders_cannot_join(pki, tls_router,
     assert json.loads(stdout)["ok"]
     rec = Recording.open(out)
     assert rec.finalized and rec.runs == [run]
-    assert f"castsim/{run}/probe/friend" in rec.keys()
     assert f"castsim/{run}/probe/intruder" not in rec.keys()
     assert rec.undecodable(keys.tip(run)) == 0 and rec.count(keys.tip(run)) == 300  # one per window
 
