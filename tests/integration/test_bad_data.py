@@ -54,7 +54,7 @@ def test_bad_data_from_a_third_party_line_fails_the_run_at_once(castsim, tmp_pat
     line = f"{sys.executable} {STANDIN} --misbehave {mode} --at {AT} --stamp {stamp}"
     rc, out, err = castsim.run("run", "rigid-paper", "--duration", DURATION, "--run", run,
                                "--line-command", line, "--json", "--quiet", "--out", "bad.mcap",
-                               timeout=180)
+                               "--logs", str(tmp_path / "logs"), timeout=180)  # kept logs: in tmp_path
     ended = time.time()
     assert rc == 1, (rc, out, err[-3000:])
     doc = json.loads(out)
@@ -84,7 +84,8 @@ def test_garbage_on_a_key_no_participant_owns_fails_the_run(castsim, tmp_path, r
 
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     p = castsim.start("run", "rigid-paper", "--duration", "20", "--run", "grb", "--listen", ep,
-                      "--out", "grb.mcap", "--json", "--quiet", env=run_secret.env())
+                      "--out", "grb.mcap", "--json", "--quiet", "--logs", str(tmp_path / "logs"),
+                      env=run_secret.env())
     with join_run(ep, run_secret) as s:
         wait_status(s, "grb", 50)
         wait_reachable(s, "grb", {"rod", "line", "recorder"})
