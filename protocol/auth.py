@@ -1,10 +1,11 @@
 """The embedded run's secret: Zenoh user/password authentication on every loopback link.
 
-A default ``castsim run`` (no ``--connect``) is a private peer network on 127.0.0.1:
-the launcher's hub and every child listen on loopback ports. So that no other local
-process can join it, the launcher creates a per-run secret (`RunSecret.create`): a file
-``castsim-secret-*/secret`` in a private temporary directory (mode 0700), the file mode
-0600, holding one line::
+A default ``castsim run`` (no ``--connect``) is a private peer network on unix sockets:
+the launcher's hub and every child listen on a socket in the directory below (0700), so
+no other user can even connect (`castsim.services.launcher`). So that no other process
+(of the same user, too) can join it, the launcher creates a per-run secret
+(`RunSecret.create`): a file ``castsim-secret-*/secret`` in a private temporary directory
+(mode 0700), the file mode 0600, holding one line::
 
     castsim:<64 hex digits>
 

@@ -4,6 +4,8 @@ Defaults keep everything on loopback: multicast scouting off; a peer with no lis
 endpoint listens on ``tcp/127.0.0.1:0`` (an ephemeral port, so several peers can run on
 one machine); a router with none listens on ``tcp/127.0.0.1:7447``; a client with no
 connect endpoint connects to ``tcp/127.0.0.1:7447`` (where ``castsim router`` listens).
+``castsim run``'s embedded network gives its services unix-socket endpoints instead
+(``unixsock-stream/<path>``, in the run's 0700 directory: `castsim.services.launcher`).
 
 Flags (zenoh's own short forms): -m/--mode, -e/--connect, -l/--listen, -c/--config
 (alias --zenoh-config), --run. Environment (overridden by flags): CASTSIM_ZENOH_MODE,
@@ -149,7 +151,8 @@ class ZenohSettings:
             # "Close(INVALID)", zenoh issue #2577), and gossip makes two peers that hear of
             # each other connect both ways at once; measured: 1 embedded run in 4 ended with
             # rod and line never linked under load. Only the peer with the smaller zid
-            # connects, so there is no duplicate (every peer of a run is reachable on loopback).
+            # connects, so there is no duplicate (every peer of a run is reachable: its
+            # loopback port or its unix socket).
             cfg.insert_json5(_GOSSIP_STRATEGY, json.dumps({"peer": {"to_router": "always", "to_peer": "greater-zid"}}))
         return cfg
 

@@ -2,12 +2,16 @@
 (`launch`), or in this process (`launch_in_process`). ``castsim run`` is its command
 (`castsim.services.verbs.run`).
 
-1. Zenoh topology (peer mode, loopback only, multicast scouting off): the launcher
-   itself opens a peer session listening on a free port ``tcp/127.0.0.1:P`` (the hub);
-   every child connects to it and also listens on its own ephemeral loopback port, so
-   gossip lets the peers reach each other directly. The hub lives as long as the
-   launcher, so a child dying does not cut the others off. ``listen`` fixes the hub's
-   endpoint (e.g. to attach ``castsim inspect``-style tools or a test).
+1. Zenoh topology (peer mode, multicast scouting off, no network port): the launcher
+   itself opens a peer session listening on a unix socket ``unixsock-stream/<dir>/hub.sock``
+   (the hub); every child connects to it and also listens on its own socket
+   ``<dir>/<name>.sock``, so gossip lets the peers reach each other directly. ``<dir>`` is
+   the run's private directory (mode 0700, the secret's, `castsim.protocol.auth`): no
+   other user can even connect to a socket in it, so no idle-connection flood can take a
+   listener's pending slots; the run's secret is still required on every link. The hub
+   lives as long as the launcher, so a child dying does not cut the others off.
+   ``listen`` adds an endpoint of the hub's (e.g. ``tcp/127.0.0.1:7447``, to attach
+   ``castsim inspect``-style tools or a test); the children still use the sockets.
 2. Spawns, with the same Python (``sys.executable -m castsim ...``): ``record --out
    FILE``, ``rod`` (or ``rigid-rod``), ``line`` and ``orchestrator --progress-json``
    with the effective scenario written to a TOML file, each a
@@ -39,6 +43,7 @@ import shlex
 import shutil
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -190,22 +195,53 @@ def _child_env() -> dict[str, str]:
     return env
 
 
-def _open_hub(listen: str | None = None, attempts: int = 5, secret=None):
-    """A peer session listening on ``listen`` or a free loopback port: (session, endpoint);
-    ``secret`` (`castsim.protocol.auth.RunSecret`): required of every link."""
-    from castsim.protocol.session import ZenohSettings, free_tcp_port, open_session
+# bytes of a unix socket's path: sun_path holds 108 on Linux, 104 on macOS/BSD (with the NUL)
+SUN_PATH_MAX = 107 if sys.platform.startswith("linux") else 103
 
-    last: Exception | None = None
-    for _ in range(1 if listen else attempts):
-        endpoint = listen or f"tcp/127.0.0.1:{free_tcp_port()}"
-        try:
-            return open_session(ZenohSettings(mode="peer", listen=(endpoint,),
-                                              **(secret.settings() if secret else {}))), endpoint
-        except Exception as exc:  # the port was taken in between: try another
-            last = exc
-    if listen:
-        raise LaunchRefused("--listen", f"cannot listen on {listen}: {_zenoh_text(last)}")
-    raise LaunchFailed(f"cannot open the Zenoh hub session on loopback: {_zenoh_text(last)}")
+
+def _socket_problem(path: Path) -> str | None:
+    """Why ``path`` cannot be a socket of the embedded network, or None."""
+    size = len(os.fsencode(path))
+    if size > SUN_PATH_MAX:
+        return f"is {size} bytes, longer than the {SUN_PATH_MAX} a unix socket allows"
+    bad = sorted(set("?#,") & set(str(path)))  # zenoh's endpoint syntax; the CASTSIM_ZENOH_* lists
+    return f"holds {' '.join(bad)}, which a zenoh endpoint cannot" if bad else None
+
+
+def _socket_dir(secret, names) -> tuple[Path, bool]:
+    """A private (0700) directory for the sockets ``<name>.sock``: (it, made here). The
+    secret's own when the launcher made it, else a new ``castsim-net-*`` under TMPDIR, else
+    under /tmp when TMPDIR's paths are too long for a socket; `LaunchRefused` (TMPDIR) if none fits."""
+    def fits(d: Path) -> str | None:
+        return next((why for why in map(_socket_problem, (d / f"{n}.sock" for n in names)) if why), None)
+
+    if secret.private_dir is not None and fits(secret.private_dir) is None:
+        return secret.private_dir, False
+    for parent in (None, "/tmp"):
+        if parent is not None and not os.path.isdir(parent):
+            continue
+        d = Path(tempfile.mkdtemp(prefix="castsim-net-", dir=parent))   # mode 0700
+        why = fits(d)
+        if why is None:
+            return d, True
+        shutil.rmtree(d, ignore_errors=True)
+    raise LaunchRefused("TMPDIR", f"no directory for the run's unix sockets: {str(d / names[-1])!r} {why}; "
+                                  f"set TMPDIR to a short directory")
+
+
+def _open_hub(socket_ep: str, listen: str | None = None, secret=None):
+    """A peer session listening on the unix socket ``socket_ep`` (and on ``listen`` when
+    given): (session, the endpoint to report: ``listen`` or ``socket_ep``). ``secret``
+    (`castsim.protocol.auth.RunSecret`): required of every link."""
+    from castsim.protocol.session import ZenohSettings, open_session
+
+    try:
+        return open_session(ZenohSettings(mode="peer", listen=(socket_ep,) + ((listen,) if listen else ()),
+                                          **(secret.settings() if secret else {}))), listen or socket_ep
+    except Exception as exc:
+        if listen:
+            raise LaunchRefused("--listen", f"cannot listen on {listen}: {_zenoh_text(exc)}") from None
+        raise LaunchFailed(f"cannot open the Zenoh hub session on {socket_ep}: {_zenoh_text(exc)}") from None
 
 
 def launch(scenario, *, run: str, out: Path, log_dir: Path,
@@ -243,25 +279,6 @@ def launch(scenario, *, run: str, out: Path, log_dir: Path,
     scen_file = log_dir / (re.sub(r"[^A-Za-z0-9_.-]", "_", scenario.name) or "scenario")
     scen_file = scen_file.with_name(scen_file.name + ".toml")
     scen_file.write_text(scenario.source, encoding="utf-8")
-    secret = None
-    if network is None:
-        from castsim.protocol.auth import embedded_secret
-        try:  # the per-run secret that closes the embedded network
-            secret = embedded_secret()
-        except ValueError as exc:
-            raise LaunchFailed(str(exc)) from None
-        try:
-            hub, endpoint = _open_hub(listen, secret=secret)
-        except BaseException:
-            secret.cleanup()
-            raise
-        if on_hub is not None:
-            on_hub(endpoint)
-        zargs = ["--run", run, "--mode", "peer", "--connect", endpoint]
-    else:
-        hub = None
-        _check_run_free(network, run)
-        zargs = ["--run", run] + network.to_args()
     py = [sys.executable, "-m", "castsim"]
     rod_cmd = "rod" if scenario.rod["model"] == "fe" else "rigid-rod"
     argvs = {
@@ -270,7 +287,33 @@ def launch(scenario, *, run: str, out: Path, log_dir: Path,
         "line": line_argv or py + ["line"],
         "orchestrator": py + ["orchestrator", str(scen_file), "--progress-json"] + restart_args,
     }
-    children = [ChildProcess(name, argv + zargs, log_dir / f"{name}.log", pid_path=log_dir / f"{name}.pid")
+    secret = None
+    net_dir: Path | None = None   # a private directory made here for the sockets (removed at the end)
+    if network is None:
+        from castsim.protocol.auth import embedded_secret
+        try:  # the per-run secret that closes the embedded network
+            secret = embedded_secret()
+        except ValueError as exc:
+            raise LaunchFailed(str(exc)) from None
+        try:
+            sock_dir, made = _socket_dir(secret, ["hub", *argvs])
+            net_dir = sock_dir if made else None
+            socks = {name: f"unixsock-stream/{sock_dir / name}.sock" for name in ["hub", *argvs]}
+            hub, endpoint = _open_hub(socks["hub"], listen, secret=secret)
+        except BaseException:
+            secret.cleanup()
+            if net_dir is not None:
+                shutil.rmtree(net_dir, ignore_errors=True)
+            raise
+        if on_hub is not None:
+            on_hub(endpoint)
+        zargs = {name: ["--run", run, "--mode", "peer", "--connect", socks["hub"], "--listen", socks[name]]
+                 for name in argvs}
+    else:
+        hub = None
+        _check_run_free(network, run)
+        zargs = {name: ["--run", run] + network.to_args() for name in argvs}
+    children = [ChildProcess(name, argv + zargs[name], log_dir / f"{name}.log", pid_path=log_dir / f"{name}.pid")
                 for name, argv in argvs.items()]
     orch = children[-1]
     env = _child_env()
@@ -281,10 +324,13 @@ def launch(scenario, *, run: str, out: Path, log_dir: Path,
     env.update({"CASTSIM_COMMAND_LINE": own_command_line(), "CASTSIM_ROD_COMMAND": rod_command or "",
                 "CASTSIM_LINE_COMMAND": line_command or ""})
     if network is None:
-        env.update({"CASTSIM_ZENOH_MODE": "peer", "CASTSIM_ZENOH_CONNECT": endpoint, "CASTSIM_ZENOH_LISTEN": ""})
+        env.update({"CASTSIM_ZENOH_MODE": "peer", "CASTSIM_ZENOH_CONNECT": socks["hub"]})
         env.update(secret.env())  # the secret file's name; its content never on a command line
     if network is not None and network.password is not None:
         env["CASTSIM_ZENOH_PASSWORD"] = network.password  # never on a command line
+    # each child listens on its own socket (the same on a restart: zenoh takes over a dead
+    # process's socket, its lock file being free)
+    envs = {c.name: {**env, "CASTSIM_ZENOH_LISTEN": socks[c.name]} if network is None else env for c in children}
     lines: queue.SimpleQueue = queue.SimpleQueue()
     summary: dict[str, Any] | None = None
     error: dict[str, Any] | None = None
@@ -298,7 +344,7 @@ def launch(scenario, *, run: str, out: Path, log_dir: Path,
             out.unlink()
         for c in children:
             try:
-                c.start(env, stdout=subprocess.PIPE if c is orch else None)
+                c.start(envs[c.name], stdout=subprocess.PIPE if c is orch else None)
             except OSError as exc:  # e.g. a script without a #! line (checked commands exist)
                 raise LaunchFailed(f"cannot start the {c.name} process {c.argv[0]}: {exc}",
                                    participant=c.name) from None
@@ -350,7 +396,7 @@ def launch(scenario, *, run: str, out: Path, log_dir: Path,
                         print(f"castsim run: the {c.name} process {c.describe_exit()}; starting it again "
                               f"(restart {respawned} of {max_restarts})", file=sys.stderr, flush=True)
                         c.write_log(f"\n--- castsim run: {c.describe_exit()}, restarted ---\n")
-                        c.start(env, append=True)
+                        c.start(envs[c.name], append=True)
                         continue
                     # a crash or a kill; a clean exit (0) follows a Finish or a signal,
                     # which the orchestrator reports itself (lost liveliness)
@@ -422,6 +468,8 @@ def launch(scenario, *, run: str, out: Path, log_dir: Path,
             pass
         if secret is not None:
             secret.cleanup()
+        if net_dir is not None:
+            shutil.rmtree(net_dir, ignore_errors=True)
 
 
 def _check_run_free(network, run: str, timeout: float = 1.0) -> None:

@@ -99,8 +99,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     x.add_argument("--line-command", default=None, metavar="CMD",
                    help="run this command as the line instead of `castsim line` (same contract)")
     x.add_argument("-l", "--listen", type=_endpoint, default=None, metavar="ENDPOINT",
-                   help="endpoint of the launcher's Zenoh hub that the services connect to "
-                        "(default: tcp/127.0.0.1:<a free port>)")
+                   help="an extra endpoint the launcher's Zenoh hub listens on, to attach a tool of "
+                        "your own (e.g. tcp/127.0.0.1:7447; with the run's secret, see "
+                        "CASTSIM_ZENOH_SECRET_FILE); the services always use unix sockets in the run's "
+                        "private directory (default: those sockets only, no network port)")
     x.add_argument("-e", "--connect", action="append", type=_endpoint, default=None, metavar="ENDPOINT",
                    help="run the services in client mode against the Zenoh router at ENDPOINT "
                         "(e.g. tcp/127.0.0.1:7447, `castsim router`; repeatable) instead of the "

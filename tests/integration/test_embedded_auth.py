@@ -1,14 +1,17 @@
 """The embedded network of a default ``castsim run`` is closed (issue 11 item 2).
 
 A real default run (no security flags, no environment) is probed by a stranger Zenoh
-session from this test: it connects to every port the run listens on (the launcher's
-hub and each child's own listener, found in /proc/net/tcp through the pids' sockets),
-queries the line's and the recorder's control keys, forges a ``LineDiagnostics`` with a
-499 m/s fly and a ``Finish`` and ``Configure`` to the recorder. None of it has any
-effect: no link opens, no reply comes, the run completes with its own result and the
-recording holds none of it. A session holding the run's secret (the file named by
-``CASTSIM_ZENOH_SECRET_FILE`` in the children's environment) joins on the same ports:
-the probes are pointed at the right places.
+session from this test: it connects to every unix socket the run listens on (the
+launcher's hub and each child's own listener, found in /proc/net/unix through the pids'
+sockets; the run listens on no TCP port), queries the line's and the recorder's control
+keys, forges a ``LineDiagnostics`` with a 499 m/s fly and a ``Finish`` and ``Configure``
+to the recorder. The sockets are in a 0700 directory, so only the run's own user (root
+here, as this test) can connect at all (another user: ``test_embedded_flood.py``); this
+checks the layer behind that, the secret. None of it has any effect: no link opens, no
+reply comes, the run completes with its own result and the recording holds none of it.
+A session holding the run's secret (the file named by ``CASTSIM_ZENOH_SECRET_FILE`` in
+the children's environment) joins on the same sockets: the probes are pointed at the
+right places.
 """
 from __future__ import annotations
 
@@ -27,31 +30,12 @@ from castsim.protocol.auth import SECRET_ENV, RunSecret
 from castsim.protocol.messages import Configure, Finish, LineDiagnostics, Step
 from castsim.protocol.session import ZenohSettings, open_session
 from castsim.recorder.reader import Recording
+from run_sockets import tcp_listeners, unix_listeners
 
 pytestmark = [pytest.mark.timeout(180),
-              pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="needs Linux /proc")]
+              pytest.mark.skipif(not Path("/proc/net/unix").exists(), reason="needs Linux /proc")]
 
 CHILDREN = ("recorder", "rod", "line", "orchestrator")
-
-
-def _listening_ports(pid: int) -> set[int]:
-    """TCP ports on 127.0.0.1 the process ``pid`` listens on."""
-    inodes = set()
-    for fd in Path(f"/proc/{pid}/fd").iterdir():
-        try:
-            target = os.readlink(fd)
-        except OSError:
-            continue
-        if target.startswith("socket:["):
-            inodes.add(target[8:-1])
-    ports = set()
-    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
-        f = line.split()
-        local, state, inode = f[1], f[3], f[9]
-        addr, port = local.split(":")
-        if state == "0A" and inode in inodes and addr == "0100007F":
-            ports.add(int(port, 16))
-    return ports
 
 
 def _wait(cond, timeout: float, what: str, proc):
@@ -65,8 +49,8 @@ def _wait(cond, timeout: float, what: str, proc):
     raise AssertionError(f"timed out waiting for {what}")
 
 
-def _peer(port: int, **secret) -> object:
-    return open_session(ZenohSettings(mode="peer", connect=(f"tcp/127.0.0.1:{port}",),
+def _peer(path: str, **secret) -> object:
+    return open_session(ZenohSettings(mode="peer", connect=(f"unixsock-stream/{path}",),
                                       listen=("tcp/127.0.0.1:0",), **secret))
 
 
@@ -80,17 +64,19 @@ def test_a_default_run_admits_no_stranger_and_its_result_is_untouched(castsim, t
                       "--out", "sec.mcap")
     pids = _wait(lambda: ({n: int((logs / f"{n}.pid").read_text()) for n in CHILDREN}
                           if all((logs / f"{n}.pid").is_file() for n in CHILDREN) else None), 60, "the children", p)
-    ports = _wait(lambda: ({n: _listening_ports(pid) for n, pid in [("hub", p.pid), *pids.items()]}
-                           if all(_listening_ports(pid) for pid in [p.pid, *pids.values()]) else None),
+    socks = _wait(lambda: ({n: unix_listeners(pid) for n, pid in [("hub", p.pid), *pids.items()]}
+                           if all(unix_listeners(pid) for pid in [p.pid, *pids.values()]) else None),
                   60, "every process listening", p)
-    all_ports = sorted(set().union(*ports.values()))
-    assert len(all_ports) >= 5, ports   # the hub and each child's own port
+    all_socks = sorted(set().union(*socks.values()))
+    assert len(all_socks) >= 5, socks   # the hub and each child's own socket
+    assert not any(tcp_listeners(pid) for pid in [p.pid, *pids.values()])   # no port at all
 
     # the secret: a 0600 file in a 0700 directory, named in the environment, never on a command line
     environ = dict(e.split("=", 1) for e in Path(f"/proc/{pids['rod']}/environ").read_text().split("\0") if "=" in e)
     secret_path = Path(environ[SECRET_ENV])
     assert stat.S_IMODE(secret_path.stat().st_mode) == 0o600
     assert stat.S_IMODE(secret_path.parent.stat().st_mode) == 0o700
+    assert {Path(s).parent for s in all_socks} == {secret_path.parent}   # the sockets beside it
     secret = RunSecret.load(secret_path)
     for pid in [p.pid, *pids.values()]:
         assert secret.password not in Path(f"/proc/{pid}/cmdline").read_text()
@@ -103,23 +89,23 @@ def test_a_default_run_admits_no_stranger_and_its_result_is_untouched(castsim, t
     finish = codec.encode(Finish(reason="forged"))
     configure = codec.encode(Configure(run=run, participant="recorder", t0=0.0, window=1e-3,
                                        section={"name": "forged"}, common={}))
-    for port in all_ports:
-        with _peer(port) as s:
+    for sock in all_socks:
+        with _peer(sock) as s:
             time.sleep(0.5)
-            assert list(s.info.peers_zid()) == [], f"a stranger joined through port {port}"
-            assert list(s.liveliness().get(keys.alive_all(run), timeout=1.0)) == [], port
-            assert _replies(s, keys.ctl(run, "line"), step) == [], port
-            assert _replies(s, keys.ctl(run, "recorder"), configure) == [], port
-            assert _replies(s, keys.ctl(run, "recorder"), finish) == [], port
+            assert list(s.info.peers_zid()) == [], f"a stranger joined through {sock}"
+            assert list(s.liveliness().get(keys.alive_all(run), timeout=1.0)) == [], sock
+            assert _replies(s, keys.ctl(run, "line"), step) == [], sock
+            assert _replies(s, keys.ctl(run, "recorder"), configure) == [], sock
+            assert _replies(s, keys.ctl(run, "recorder"), finish) == [], sock
             for w in range(3):
                 s.put(keys.line_diagnostics(run), forged)
     assert p.poll() is None, "the probes must happen during the run"
 
-    # the control: each of the same ports admits a session holding the secret
-    for port in all_ports:
-        with _peer(port, **secret.settings()) as f:
-            _wait(lambda: list(f.info.peers_zid()), 10, f"a link through port {port} with the secret", p)
-    with _peer(ports["hub"].pop(), **secret.settings()) as friend:
+    # the control: each of the same sockets admits a session holding the secret
+    for sock in all_socks:
+        with _peer(sock, **secret.settings()) as f:
+            _wait(lambda: list(f.info.peers_zid()), 10, f"a link through {sock} with the secret", p)
+    with _peer(socks["hub"].pop(), **secret.settings()) as friend:
         def visible():  # gossip links the newcomer to every peer within a moment
             names = {keys.participant_of_alive(str(t.ok.key_expr))
                      for t in friend.liveliness().get(keys.alive_all(run), timeout=1.0) if t.ok}
@@ -158,14 +144,17 @@ def test_a_run_with_a_secret_of_ones_own_admits_its_holder(castsim, tmp_path):
     try:
         p = castsim.start("run", "rigid-paper", "--duration", "2", "--run", "own", "--logs", str(tmp_path / "l"),
                           "--json", "--quiet", "--out", "own.mcap", env={SECRET_ENV: str(mine.path)})
-        hub = _wait(lambda: _listening_ports(p.pid), 60, "the hub", p)
-        with _peer(hub.pop(), **mine.settings()) as friend:
+        (hub,) = _wait(lambda: unix_listeners(p.pid), 60, "the hub", p)
+        # the sockets get a private directory of their own (the secret's is not the launcher's)
+        assert Path(hub).parent != mine.path.parent and stat.S_IMODE(Path(hub).parent.stat().st_mode) == 0o700
+        with _peer(hub, **mine.settings()) as friend:
             statuses = []
             with friend.declare_subscriber(keys.status("own"), lambda s: statuses.append(s)):
                 _wait(lambda: statuses, 30, "a status message", p)
         out, err = p.communicate(timeout=120)
         assert p.returncode == 0, err[-3000:]
         assert mine.path.exists()   # not the launcher's to delete
+        assert not Path(hub).parent.exists()   # but the sockets' directory is
     finally:
         mine.cleanup()
 
