@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 import os
 import stat
-import sys
 import time
 from pathlib import Path
 
@@ -32,7 +31,7 @@ from castsim.protocol.session import ZenohSettings, open_session
 from castsim.recorder.reader import Recording
 from run_sockets import tcp_listeners, unix_listeners
 
-pytestmark = [pytest.mark.timeout(180),
+pytestmark = [pytest.mark.timeout(600),
               pytest.mark.skipif(not Path("/proc/net/unix").exists(), reason="needs Linux /proc")]
 
 CHILDREN = ("recorder", "rod", "line", "orchestrator")
@@ -113,7 +112,7 @@ def test_a_default_run_admits_no_stranger_and_its_result_is_untouched(castsim, t
 
         _wait(visible, 10, "the friend to see the rod's, line's and recorder's tokens", p)
 
-    out, err = p.communicate(timeout=120)
+    out, err = p.communicate(timeout=400)   # 12000 windows: ~80/s at a load of 20 on 2 cores
     assert p.returncode == 0, err[-3000:]
     doc = json.loads(out)
     assert doc["ok"] and doc["windows"] == 12000 and doc["peak_fly_speed"] < 200, doc
