@@ -1,4 +1,4 @@
-"""A run's private temporary directories (``castsim-run-*`` logs, ``castsim-secret-*``) that
+"""A run's private temporary directories (``castsim-run-*`` logs, ``castsim-secret-*``, ``castsim-net-*``) that
 outlive a killed launcher are removed by the next run.
 
 `mark` records in such a directory who owns it: the file `OWNER` holds the launcher's
@@ -22,7 +22,7 @@ from pathlib import Path
 __all__ = ["OWNER", "PREFIXES", "mark", "unmark", "remove_stale"]
 
 OWNER = ".castsim-owner"
-PREFIXES = ("castsim-run-", "castsim-secret-")
+PREFIXES = ("castsim-run-", "castsim-secret-", "castsim-net-")
 _MAX_OWNER_BYTES = 64
 
 

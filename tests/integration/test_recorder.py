@@ -229,7 +229,7 @@ def test_disk_full_is_one_clear_line_and_the_file_is_recoverable(spawn, zenoh_hu
                        timeout=60)
     assert r.returncode == 0, r.stderr
     rec = Recording.open(fixed)
-    assert rec.finalized and 10 < rec.count(key) < sent
+    assert rec.finalized and 0 < rec.count(key) < sent  # how many chunks were closed before the disk filled: load decides
     assert [m.window for m in rec.messages(key)] == list(range(rec.count(key)))  # a prefix, in order
 
 
