@@ -42,6 +42,7 @@ import collections
 import contextlib
 import logging
 import math
+import os
 import queue
 import signal
 import sys
@@ -534,13 +535,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="scenario TOML stored as metadata (a Configure query can also supply it)")
     parser.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
     parser.add_argument("--chunk-size", type=int, default=1 << 20, metavar="BYTES")
-    parser.add_argument("--queue-bytes", type=int, default=QUEUE_BYTES, metavar="BYTES",
-                        help="payload bytes waiting to be written at most; above, publishers are held back "
-                             f"(default {QUEUE_BYTES >> 20} MiB)")
+    parser.add_argument("--queue-bytes", type=_byte_size, default=None, metavar="BYTES",
+                        help="payload bytes waiting to be written at most (e.g. 4MiB); above, publishers are "
+                             f"held back (default ${QUEUE_ENV} or {QUEUE_BYTES >> 20} MiB)")
     parser.add_argument("--flush-interval", type=float, default=1.0, metavar="S",
                         help="close a chunk after this many wall seconds, bounding what a crash loses (default 1)")
     parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     add_zenoh_arguments(parser)
+
+
+QUEUE_ENV = "CASTSIM_RECORDER_QUEUE_BYTES"  # the --queue-bytes default (a launcher's children take it)
+
+
+def _byte_size(text: str) -> int:
+    from castsim.services.argtypes import byte_size
+
+    return byte_size(text)
+
+
+def _queue_bytes(args: argparse.Namespace) -> int:
+    """--queue-bytes, else $CASTSIM_RECORDER_QUEUE_BYTES, else QUEUE_BYTES; ValueError naming the variable."""
+    if args.queue_bytes is not None:
+        return max(1, args.queue_bytes)
+    text = os.environ.get(QUEUE_ENV, "").strip()
+    if not text:
+        return QUEUE_BYTES
+    try:
+        return max(1, _byte_size(text))
+    except argparse.ArgumentTypeError as exc:
+        raise ValueError(f"{QUEUE_ENV}: {exc}") from None
 
 
 def handler(args: argparse.Namespace) -> int:
@@ -558,6 +581,7 @@ def handler(args: argparse.Namespace) -> int:
     try:
         run = run_from_args(args)
         settings = settings_from_args(args)
+        queue_bytes = _queue_bytes(args)
     except ValueError as exc:
         print(f"castsim record: {exc}", file=sys.stderr)
         return 2
@@ -565,7 +589,7 @@ def handler(args: argparse.Namespace) -> int:
         run, args.out, settings, scenario_toml=toml_text, scenario_name=name or "",
         compression=args.compression, chunk_size=args.chunk_size,
         flush_interval=args.flush_interval if args.flush_interval > 0 else None,
-        queue_bytes=max(1, args.queue_bytes),
+        queue_bytes=queue_bytes,
     )
     previous = {}
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):  # SIGHUP: a closed terminal finalizes too

@@ -42,8 +42,13 @@ def _array_bytes(msg) -> int:
     return sum(v.nbytes for f in dataclasses.fields(msg) if isinstance(v := getattr(msg, f.name), np.ndarray))
 
 
-def test_the_recorders_memory_does_not_grow_with_the_messages(tmp_path):
-    sc = load_scenario("rigid").with_overrides({"run.duration": 1.0, "line.n_elements": 400,
+def test_the_recorders_memory_does_not_grow_with_the_messages(tmp_path, monkeypatch):
+    # the recorder's sample queue holds up to its --queue-bytes while it lags behind (under
+    # load it does): a small queue keeps that out of the growth measured
+    monkeypatch.setenv("CASTSIM_RECORDER_QUEUE_BYTES", "512KiB")
+    # 1.9 s: as many messages as the readers take (MAX_SHAPE_NODES), so that what the old
+    # design kept (14 MiB) stands well clear of the allocator's and the open chunk's noise (1–3 MiB)
+    sc = load_scenario("rigid").with_overrides({"run.duration": 1.9, "line.n_elements": 400,
                                                 "coupling.shape_every": 1})
     n = sc.n_windows
     samples: list[tuple[int, int]] = []   # (window, recorder VmRSS bytes)
