@@ -29,23 +29,12 @@ from castsim.protocol.auth import SECRET_ENV, RunSecret
 from castsim.protocol.messages import Configure, Finish, LineDiagnostics, Step
 from castsim.protocol.session import ZenohSettings, open_session
 from castsim.recorder.reader import Recording
-from run_sockets import tcp_listeners, unix_listeners
+from run_sockets import tcp_listeners, unix_listeners, wait_while_running as _wait
 
 pytestmark = [pytest.mark.timeout(600),
               pytest.mark.skipif(not Path("/proc/net/unix").exists(), reason="needs Linux /proc")]
 
 CHILDREN = ("recorder", "rod", "line", "orchestrator")
-
-
-def _wait(cond, timeout: float, what: str, proc):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        assert proc.poll() is None, f"the run ended before {what}: {proc.communicate()[1][-3000:]}"
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def _peer(path: str, **secret) -> object:

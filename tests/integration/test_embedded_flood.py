@@ -20,12 +20,11 @@ import shutil
 import stat
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
-from run_sockets import tcp_listeners, unix_listeners
+from run_sockets import tcp_listeners, unix_listeners, wait_while_running as _wait
 
 pytestmark = [pytest.mark.timeout(240),
               pytest.mark.skipif(not Path("/proc/net/unix").exists(), reason="needs Linux /proc")]
@@ -88,17 +87,6 @@ def other_user():
         yield pwd.getpwnam(name)
     finally:
         subprocess.run(["userdel", name], capture_output=True)
-
-
-def _wait(cond, timeout: float, what: str, proc):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        assert proc.poll() is None, f"the run ended before {what}: {proc.communicate()[1][-3000:]}"
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_another_users_idle_connection_flood_cannot_reach_or_stop_a_run(castsim, tmp_path, other_user):

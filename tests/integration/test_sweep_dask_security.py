@@ -33,6 +33,7 @@ from pathlib import Path
 import pytest
 
 from castsim.services.sweep_table import read_csv
+from run_sockets import descendants, tcp_listeners
 
 distributed = pytest.importorskip("distributed", reason="dask[distributed] is not installed (the test extra has it)")
 
@@ -99,44 +100,14 @@ def _attack(intruder, ports: list[int], marker: Path) -> list[dict]:
 
 
 # --------------------------------------------------------- listeners of a process tree
-def _tree(pid: int) -> set[int]:
-    kids: dict[int, list[int]] = {}
-    for p in Path("/proc").iterdir():
-        if p.name.isdigit():
-            try:
-                ppid = int((p / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                continue
-            kids.setdefault(ppid, []).append(int(p.name))
-    out, todo = {pid}, [pid]
-    while todo:
-        for k in kids.get(todo.pop(), []):
-            if k not in out:
-                out.add(k)
-                todo.append(k)
-    return out
-
-
 def _listening_ports(pids: set[int]) -> set[int]:
-    """TCP ports in LISTEN state (/proc/net/tcp{,6}) whose socket one of ``pids`` holds."""
-    inodes = set()
+    """TCP ports in LISTEN state (IPv4 or IPv6) whose socket one of ``pids`` holds."""
+    ports = set()
     for pid in pids:
         try:
-            for fd in Path(f"/proc/{pid}/fd").iterdir():
-                try:
-                    target = os.readlink(fd)
-                except OSError:
-                    continue
-                if target.startswith("socket:["):
-                    inodes.add(target[8:-1])
-        except OSError:
+            ports |= {port for _, port in tcp_listeners(pid)}
+        except OSError:  # gone meanwhile
             continue
-    ports = set()
-    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
-        for line in Path(table).read_text().splitlines()[1:]:
-            f = line.split()
-            if f[3] == "0A" and f[9] in inodes:  # 0A: LISTEN
-                ports.add(int(f[1].rsplit(":", 1)[1], 16))
     return ports
 
 
@@ -164,7 +135,7 @@ def _paused_sweep(cwd: Path, args: list[str]):
         cast = None
         deadline = time.monotonic() + 120
         while cast is None and time.monotonic() < deadline and p.poll() is None:
-            for q in _tree(p.pid) - {p.pid}:
+            for q in descendants(p.pid):
                 try:
                     if f"{prefix}-0" in Path(f"/proc/{q}/cmdline").read_bytes().decode(errors="replace"):
                         cast = q
@@ -175,7 +146,7 @@ def _paused_sweep(cwd: Path, args: list[str]):
         assert cast is not None, "the sweep's cast never started"
         os.kill(cast, signal.SIGSTOP)
         try:
-            yield p, _listening_ports(_tree(p.pid))
+            yield p, _listening_ports(descendants(p.pid) | {p.pid})
         finally:
             os.kill(cast, signal.SIGCONT)
         p.result = p.communicate(timeout=150)

@@ -30,6 +30,7 @@ import pytest
 from castsim.recorder.reader import Recording
 from castsim.services.metrics import METRICS, recording_metrics
 from castsim.services.sweep_table import columns, read_csv
+from run_sockets import descendants
 
 PY = [sys.executable, "-m", "castsim"]
 SWEEP = ["sweep", "rigid", "--set", "line.integrator=sdirk2,midpoint,rk4", "--duration", "0.05"]
@@ -216,24 +217,6 @@ def test_dask_task_co_simulates_over_its_own_zenoh_network(local, dask_scheduler
         assert (a == b == "") or float(a) == pytest.approx(float(b), rel=1e-9, abs=1e-12), m.name
 
 
-def _descendants(pid: int) -> set[int]:
-    kids: dict[int, list[int]] = {}
-    for p in Path("/proc").iterdir():
-        if p.name.isdigit():
-            try:
-                ppid = int((p / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                continue
-            kids.setdefault(ppid, []).append(int(p.name))
-    out, todo = set(), [pid]
-    while todo:
-        for k in kids.get(todo.pop(), []):
-            if k not in out:
-                out.add(k)
-                todo.append(k)
-    return out
-
-
 def _alive(pid: int) -> bool:
     try:
         state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
@@ -252,7 +235,7 @@ def test_ctrl_c_stops_a_sweep_its_casts_and_its_cluster(engine, tmp_path):
         deadline = time.monotonic() + 90
         running = []
         while time.monotonic() < deadline and not running:
-            running = [q for q in _descendants(p.pid)
+            running = [q for q in descendants(p.pid)
                        if f"{prefix}-" in Path(f"/proc/{q}/cmdline").read_bytes().decode(errors="replace")
                        if _alive(q)]
             time.sleep(0.3)
@@ -262,7 +245,7 @@ def test_ctrl_c_stops_a_sweep_its_casts_and_its_cluster(engine, tmp_path):
         while time.monotonic() < deadline and not (first.exists() and first.stat().st_size > 20_000):
             assert p.poll() is None, p.communicate()[1]
             time.sleep(0.1)
-        family = _descendants(p.pid)
+        family = descendants(p.pid)
         p.send_signal(signal.SIGINT)
         out, err = p.communicate(timeout=60)
     finally:
