@@ -14,7 +14,8 @@ recorder last so its file is finalized.
 Output: with --progress-json, one JSON object per line on stdout: ``{"type": "status",
 ...}`` about every 0.1 s of wall time (and for the last window), then either
 ``{"type": "summary", **CastResult.to_dict()}`` or ``{"type": "error", "message": ...,
-"participant": ..., "window": ..., "t": ...}``; without it a human summary on stdout
+"participant": ..., "window": ..., "t": ...}`` (a one-way run-ahead adds ``"granted"``:
+the last window granted to each participant, by name: none steps beyond it); without it a human summary on stdout
 and errors on stderr. Exit code 0 only when the run completed and the recorder (if any)
 acknowledged Finish with no invalid message recorded; 1 on any failure (missing
 participant, lost token, step timeout, error reply, diverged or unconverged coupling,
