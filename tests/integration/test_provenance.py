@@ -43,7 +43,7 @@ def check_common(prov: dict[str, str], argv: list[str]) -> None:
     assert prov["command"] == shlex.join(["castsim", *argv])
     start, end = utc(prov["start_utc"]), utc(prov["end_utc"])
     now = dt.datetime.now(dt.timezone.utc)
-    assert start <= end <= now and now - start < dt.timedelta(minutes=3)
+    assert start <= end <= now and now - start < dt.timedelta(minutes=30)  # this run's clock, not a speed
     assert prov["host"] == socket.gethostname()
     assert prov["python"] == ".".join(map(str, sys.version_info[:3]))
     assert prov["numpy"] == np.__version__
