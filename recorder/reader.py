@@ -28,11 +28,11 @@ import zlib
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Mapping
 
 import numpy as np
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message as McapMessage, Metadata, Schema
+from mcap.records import Channel, Chunk, DataEnd, Header, Message as McapMessage, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from castsim.protocol import codec
@@ -191,24 +191,6 @@ class Recording:
     def open(cls, path: str | os.PathLike[str], *, run: str | None = None) -> "Recording":
         """Read the recording at ``path`` (finalized or not)."""
         return cls(Path(path), run)
-
-    @classmethod
-    def of_messages(cls, messages: Mapping[str, Sequence[Message]], *, run: str | None,
-                    path: str | os.PathLike[str] = "<memory>") -> "Recording":
-        """Decoded messages per key (in recorded order) viewed as a recording, e.g. what a
-        recorder has just written (`McapRecorder.kept`): the message views (`tip`,
-        `line_diagnostics`, `shapes`, ...) and the metrics read them as from the file. It
-        holds no payloads (`raw` is empty), channels, schemas or metadata."""
-        self = cls.__new__(cls)
-        self.path = Path(path)
-        self._channels, self._schemas, self._metadata, self._pending, self._encoding = {}, {}, {}, [], {}
-        self._raw = {key: [] for key in messages}
-        self._decoded = {key: list(msgs) for key, msgs in messages.items()}
-        self.finalized = True
-        self.recovery = None
-        self.header_library = self.header_profile = ""
-        self.run = run
-        return self
 
     # ---------------------------------------------------------------------- loading
     def _load(self) -> None:

@@ -291,10 +291,6 @@ def shape_distance(a: np.ndarray, b: np.ndarray, m: int = 400) -> float:
     return float(np.linalg.norm(arc_points(a, m) - arc_points(b, m), axis=1).max())
 
 
-#: the keys (suffixes of castsim/<run>/...) `recording_metrics` reads
-METRIC_SOURCES = ("rod/tip", "line/diagnostics", "line/shape")
-
-
 def metrics_from_wire(obj: Any) -> dict[str, float] | None:
     """A `recording_metrics` dict as a recorder reported it (its Finish Ack), checked:
     every `METRICS` name, each a number (NaN where undefined); None when it is not that

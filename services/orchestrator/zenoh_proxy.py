@@ -38,7 +38,7 @@ import secrets
 import sys
 import threading
 import time
-from typing import Callable, Iterable, Sequence
+from typing import Iterable, Sequence
 
 import zenoh
 
