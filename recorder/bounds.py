@@ -20,6 +20,8 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Schema
 
+from castsim.services import toml_depth
+
 from .errors import RecordingError
 
 MAX_FILE_BYTES = 128 << 20
@@ -175,30 +177,22 @@ def oversized_array(msg: Any) -> str | None:
     return None
 
 
-MAX_TOML_DEPTH = 32
+MAX_TOML_DEPTH = toml_depth.MAX_DEPTH
 """Nesting of tables and arrays in a recorded scenario TOML (castsim's scenarios: 3)."""
 
 
 def load_toml(text: str) -> dict[str, Any]:
-    """A recorded scenario TOML parsed with `tomllib`, at most `MAX_TOML_DEPTH` deep.
-    ValueError (naming the cap) for one nested deeper — tomllib itself recurses once a
-    level, so 100 000 ``[`` were a RecursionError — or tomllib's TOMLDecodeError."""
+    """A recorded scenario TOML parsed by `castsim.services.toml_depth.loads` (tomllib, at
+    most `MAX_TOML_DEPTH` levels below the document, never a RecursionError). ValueError
+    naming the cap for one nested deeper, or tomllib's TOMLDecodeError."""
     import tomllib
 
     try:
-        doc = tomllib.loads(text)
-    except RecursionError:
-        raise ValueError(f"scenario TOML nested deeper than MAX_TOML_DEPTH = {MAX_TOML_DEPTH}") from None
-    todo: list[tuple[Any, int]] = [(doc, 0)]
-    while todo:  # iterative: the check must not recurse either
-        value, depth = todo.pop()
-        if depth > MAX_TOML_DEPTH:
-            raise ValueError(f"scenario TOML nested deeper than MAX_TOML_DEPTH = {MAX_TOML_DEPTH}")
-        if isinstance(value, dict):
-            todo.extend((v, depth + 1) for v in value.values())
-        elif isinstance(value, list):
-            todo.extend((v, depth + 1) for v in value)
-    return doc
+        return toml_depth.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        if toml_depth.NESTED in str(exc):
+            raise ValueError(f"scenario TOML nested deeper than MAX_TOML_DEPTH = {MAX_TOML_DEPTH}") from None
+        raise
 
 
 _CONTROL = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f\u200b-\u200f\u2028-\u202e\u2066-\u2069\ufeff]")

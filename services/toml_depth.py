@@ -11,9 +11,10 @@ from __future__ import annotations
 import tomllib
 from typing import Any
 
-__all__ = ["MAX_DEPTH", "loads", "depth"]
+__all__ = ["MAX_DEPTH", "NESTED", "loads", "depth"]
 
 MAX_DEPTH = 32   # levels of tables, arrays and inline tables below the document
+NESTED = f"arrays or inline tables nested deeper than {MAX_DEPTH} levels"  # the error's text
 
 
 def depth(value: Any) -> int:
@@ -37,7 +38,7 @@ def loads(text: str) -> dict[str, Any]:
     try:
         data = tomllib.loads(text)
     except RecursionError:  # tomllib's recursive descent ran out of stack: far deeper than the bound
-        raise tomllib.TOMLDecodeError(f"arrays or inline tables nested deeper than {MAX_DEPTH} levels") from None
+        raise tomllib.TOMLDecodeError(NESTED) from None
     if depth(data) > MAX_DEPTH + 1:   # + the document itself
-        raise tomllib.TOMLDecodeError(f"arrays or inline tables nested deeper than {MAX_DEPTH} levels")
+        raise tomllib.TOMLDecodeError(NESTED)
     return data
