@@ -42,7 +42,6 @@ import collections
 import contextlib
 import logging
 import math
-import os
 import queue
 import signal
 import sys
@@ -61,6 +60,8 @@ from castsim.protocol.messages import Ack, Configure, ErrorReply, Finish, Messag
 from castsim.protocol.session import (
     ZenohSettings, add_zenoh_arguments, exit_now, open_session, run_from_args, settings_from_args,
 )
+
+from castsim.services.argtypes import byte_size, env_byte_size
 
 from . import provenance
 from .errors import RecorderError
@@ -535,7 +536,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="scenario TOML stored as metadata (a Configure query can also supply it)")
     parser.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
     parser.add_argument("--chunk-size", type=int, default=1 << 20, metavar="BYTES")
-    parser.add_argument("--queue-bytes", type=_byte_size, default=None, metavar="BYTES",
+    parser.add_argument("--queue-bytes", type=byte_size, default=None, metavar="BYTES",
                         help="payload bytes waiting to be written at most (e.g. 4MiB); above, publishers are "
                              f"held back (default ${QUEUE_ENV} or {QUEUE_BYTES >> 20} MiB)")
     parser.add_argument("--flush-interval", type=float, default=1.0, metavar="S",
@@ -547,23 +548,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 QUEUE_ENV = "CASTSIM_RECORDER_QUEUE_BYTES"  # the --queue-bytes default (a launcher's children take it)
 
 
-def _byte_size(text: str) -> int:
-    from castsim.services.argtypes import byte_size
-
-    return byte_size(text)
-
-
 def _queue_bytes(args: argparse.Namespace) -> int:
     """--queue-bytes, else $CASTSIM_RECORDER_QUEUE_BYTES, else QUEUE_BYTES; ValueError naming the variable."""
-    if args.queue_bytes is not None:
-        return max(1, args.queue_bytes)
-    text = os.environ.get(QUEUE_ENV, "").strip()
-    if not text:
-        return QUEUE_BYTES
-    try:
-        return max(1, _byte_size(text))
-    except argparse.ArgumentTypeError as exc:
-        raise ValueError(f"{QUEUE_ENV}: {exc}") from None
+    value = args.queue_bytes if args.queue_bytes is not None else env_byte_size(QUEUE_ENV)
+    return QUEUE_BYTES if value is None else max(1, value)
 
 
 def handler(args: argparse.Namespace) -> int:

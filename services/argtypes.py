@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import tomllib
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 
 def on_off(value: str) -> bool:
@@ -91,6 +92,18 @@ def byte_size(text: str) -> int:
     if len(t) > 32 or unit not in _BYTE_UNITS or not num.isdigit():
         raise argparse.ArgumentTypeError(f"expected a size in bytes such as 1048576, 512KiB or 8MiB, got {text!r}")
     return int(num) * _BYTE_UNITS[unit]
+
+
+def env_byte_size(var: str, environ: Mapping[str, str] | None = None) -> int | None:
+    """The `byte_size` in environment variable ``var`` (None when unset or blank);
+    ValueError naming ``var`` when it is not a size."""
+    text = (os.environ if environ is None else environ).get(var, "").strip()
+    if not text:
+        return None
+    try:
+        return byte_size(text)
+    except argparse.ArgumentTypeError as exc:
+        raise ValueError(f"{var}: {exc}") from None
 
 
 def set_option(parser: argparse.ArgumentParser, flag: str, *, help: str | None = None,

@@ -48,7 +48,7 @@ import msgpack
 from castsim.protocol import codec
 from castsim.protocol.errors import ProtocolError
 from castsim.protocol.messages import TipKinematics
-from castsim.services.argtypes import byte_size
+from castsim.services.argtypes import byte_size, env_byte_size
 
 __all__ = ["Limits", "RequestQueue", "TipInbox", "TipDropped", "add_limit_arguments", "limits_from_args",
            "QUERY_OVERHEAD", "TIP_BUFFER"]
@@ -122,11 +122,8 @@ def limits_from_args(args: argparse.Namespace, environ: Mapping[str, str] | None
     given: dict[str, int] = {}
     for attr, (flag, var, _text) in _FLAGS.items():
         value = getattr(args, f"limit_{attr}", None)
-        if value is None and env.get(var, "").strip():
-            try:
-                value = byte_size(env[var])
-            except argparse.ArgumentTypeError as exc:
-                raise ValueError(f"{var}: {exc}") from None
+        if value is None:
+            value = env_byte_size(var, env)
         if value is not None:
             given[attr] = value
     return Limits(**given)
