@@ -1,4 +1,5 @@
-"""The README's commands run as shown: the "Running a cast" block, line by line, in one
+"""The README's commands run as shown: its quick start with "Then:", and the "Running a cast"
+block (docs/README-running.md), line by line, in one
 fresh folder (each command as a shell would run it, with this environment's `castsim`
 on PATH), every one exiting 0 and leaving the files it names."""
 from __future__ import annotations
@@ -14,6 +15,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
+RUNNING, RUNNING_HEADING = REPO / "docs" / "README-running.md", "# Running a cast"
 
 
 def _block(markdown: str, heading: str) -> list[str]:
@@ -29,7 +31,7 @@ def _block(markdown: str, heading: str) -> list[str]:
 
 
 def test_the_running_a_cast_block_is_what_the_tests_run():
-    cmds = _block((REPO / "README.md").read_text(), "## Running a cast")
+    cmds = _block(RUNNING.read_text(), RUNNING_HEADING)
     assert cmds[0] == "castsim run" and all(c.startswith("castsim ") for c in cmds), cmds
     assert len(cmds) >= 10
 
@@ -69,7 +71,7 @@ def _run_all(cmds: list[str], cwd: Path) -> None:
 
 @pytest.mark.slow
 def test_every_command_of_running_a_cast_runs_as_shown(tmp_path):
-    _run_all(_block((REPO / "README.md").read_text(), "## Running a cast"), tmp_path)
+    _run_all(_block(RUNNING.read_text(), RUNNING_HEADING), tmp_path)
     assert (tmp_path / "cast.mcap").exists() and (tmp_path / "my_rigid.toml").exists()
 
 
@@ -97,5 +99,5 @@ def test_then_and_running_a_cast_do_not_write_the_same_files():
     cast.mcap aside: the block's second command shows that -f overwrites it)."""
     readme = (REPO / "README.md").read_text()
     then = _outputs(_then(readme)[1:])
-    running = _outputs(_block(readme, "## Running a cast"))
+    running = _outputs(_block(RUNNING.read_text(), RUNNING_HEADING))
     assert then and running and not (then & running) - {"cast.mcap"}, then & running

@@ -26,10 +26,10 @@ USAGE = re.compile(r"invalid choice|unrecognized arguments|the following argumen
 pytestmark = pytest.mark.timeout(300)
 
 
-def _block(heading: str) -> list[tuple[str, str | None]]:
+def _block(heading: str, doc: str = "README.md") -> list[tuple[str, str | None]]:
     """(command, marker) of the first ```bash block after ``heading``; marker: the
     ``(VERB: issue …)`` note of a command that depends on another branch, else None."""
-    text = (REPO / "README.md").read_text()
+    text = (REPO / doc).read_text()
     text = text[text.index(heading):]
     body = re.search(r"```bash\n(.*?)```", text, re.S).group(1)
     out = []
@@ -81,7 +81,7 @@ def test_design_a_rod_runs_as_shown(tmp_path):
 
 
 def test_the_sweeps_block_runs_as_shown(tmp_path):
-    cmds = _block("## Sweeps (`castsim sweep`)")
+    cmds = _block("# Sweeps (`castsim sweep`)", "docs/README-sweeps.md")
     assert all(c.startswith("castsim sweep ") for c, _ in cmds) and len(cmds) >= 3
     try:
         import distributed  # noqa: F401

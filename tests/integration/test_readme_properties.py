@@ -1,4 +1,4 @@
-"""The README's "Rod and line properties" commands run as shown (in a fresh folder holding
+"""The "Rod and line properties" commands (docs/README-designer.md) run as shown (in a fresh folder holding
 a copy of examples/designer/), each exiting 0, printing its figures, writing what it names."""
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def _commands() -> list[str]:
-    text = (REPO / "README.md").read_text()
+    text = (REPO / "docs" / "README-designer.md").read_text()
     text = text[text.index("## Rod and line properties"):]
     body = re.search(r"```bash\n(.*?)```", text, re.S).group(1)
     return [ln.split("  #", 1)[0].strip() for ln in body.splitlines() if ln.split("  #", 1)[0].strip()]

@@ -1,4 +1,4 @@
-"""The README's "A measured cast: `castsim validate`" commands run as shown on a real (short,
+"""The "A measured cast: `castsim validate`" commands (docs/README-outputs.md) run as shown on a real (short,
 in-process) cast of the default scenario: each exits as its comment says, and the events
 found in the real recording are in the order a forward cast has them."""
 from __future__ import annotations
@@ -11,12 +11,12 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
-HEADING = "### A measured cast: `castsim validate`"
+HEADING = "## A measured cast: `castsim validate`"
 
 
 def _commands() -> list[tuple[str, int]]:
     """(command, expected exit) of the block: exit 1 where its comment says "exit 1 here"."""
-    text = (REPO / "README.md").read_text()
+    text = (REPO / "docs" / "README-outputs.md").read_text()
     body = re.search(r"```bash\n(.*?)```", text[text.index(HEADING):], re.S).group(1)
     out = []
     for line in body.splitlines():

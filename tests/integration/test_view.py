@@ -285,7 +285,7 @@ def test_the_page_in_headless_chromium(page, casts, tmp_path):
 
 
 REPO = Path(__file__).resolve().parents[2]
-DOC_BLOCKS = (("README.md", "### An interactive page: `castsim view`"),
+DOC_BLOCKS = (("docs/README-outputs.md", "## An interactive page: `castsim view`"),
               ("docs/README-views.md", "## The interactive page: `castsim view`"))
 
 

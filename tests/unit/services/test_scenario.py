@@ -260,8 +260,8 @@ def test_description_is_one_line():
 
 
 def _readme_ranges() -> dict[str, str]:
-    """README scenario-key table: dotted key -> its range cell."""
-    text = (Path(__file__).resolve().parents[3] / "README.md").read_text()
+    """The scenario-key table (docs/README-scenarios.md): dotted key -> its range cell."""
+    text = (Path(__file__).resolve().parents[3] / "docs" / "README-scenarios.md").read_text()
     rows, out = [ln for ln in text.splitlines() if ln.startswith("| `")], {}
     for row in rows:
         cells = [c.strip() for c in row.strip("|").split("|")]
