@@ -70,7 +70,7 @@ RANGES: dict[str, Range] = {
         *_eta_range(), "s", scale="log", regulariser=True, source=(
             "η = tan δ / ω: typical loss factors tan δ 0.1-0.5 of plasticised PVC/polyurethane "
             "(line) and 0.02-0.1 of nylon 6,6 (leader; Sepe, Dynamic Mechanical Analysis for Plastics "
-            "Engineering, 1998) at the loop's bending rates 20-300 1/s (issue 21: viscous 1.4-4× "
+            "Engineering, 1998) at the loop's bending rates 20-300 1/s (viscous 1.4-4× "
             "elastic at 50 ms); one key for line and leader. The shipped 50 ms is a regulariser "
             "(flexible-physical ships 5 ms)")),
     "line.Cs": Range(

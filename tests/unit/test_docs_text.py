@@ -1,0 +1,50 @@
+"""The user docs (README.md, protocol/README.md, docs/**/*.md) carry no internal issue or
+session references ("issue 14 item 1", "session 3"): a reader has no access to them."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+INTERNAL = re.compile(r"\bissues? #?\d+|\bsessions? \d+|\bitems? \d+\b", re.I)
+#: sections another branch is rewriting now, checked once it lands (test_pending_is_still_pending):
+#: README.md's "Design a rod" walk-through and its "(VERB: issue N item M)" markers
+PENDING = {("README.md", "## Design a rod")}
+
+
+def _section(text: str, heading: str) -> str:
+    start = text.index(heading + "\n")
+    end = text.find("\n## ", start + 1)
+    return text[start:] if end < 0 else text[start:end]
+
+
+def _text(path: Path) -> str:
+    """The file, less its PENDING sections."""
+    text = path.read_text(encoding="utf-8")
+    for doc, heading in PENDING:
+        if path == REPO / doc:
+            text = text.replace(_section(text, heading), "")
+    return text
+
+
+def _docs() -> list[Path]:
+    return [REPO / "README.md", REPO / "protocol" / "README.md", *sorted((REPO / "docs").rglob("*.md"))]
+
+
+def test_no_internal_issue_references_in_the_docs():
+    found = [f"{p.relative_to(REPO)}:{n}: {m.group(0)!r}" for p in _docs()
+             for n, line in enumerate(_text(p).splitlines(), 1) for m in INTERNAL.finditer(line)]
+    assert not found, "internal references in user docs: " + "; ".join(found)
+
+
+def test_the_pattern_finds_what_it_must():
+    for text in ("(rod-info: issue 14 item 1)", "Targets of issue 22", "report (session 3,", "kernels (item 1)"):
+        assert INTERNAL.search(text), text
+    assert not INTERNAL.search("an issue of 14 grains, item: 3 mm, 3 sessions")
+
+
+def test_pending_is_still_pending():
+    """An exempted section that no longer needs it: drop it from PENDING."""
+    for doc, heading in PENDING:
+        assert INTERNAL.search(_section((REPO / doc).read_text(encoding="utf-8"), heading)), \
+            f"{doc} {heading!r} has no internal references any more: remove it from PENDING"
