@@ -12,7 +12,7 @@ are `Scenario.warnings`, not errors.
 Every key is documented, with its unit and default, in the shipped files
 ``scenarios/flexible.toml``, ``flexible-paper.toml`` and ``rigid.toml``, and in the msgspec
 model `castsim.services.scenario_model` (`KEYS`; `castsim scenarios schema` prints its JSON
-Schema); every numeric key has a sane range (README's scenario-key table), refused outside it.
+Schema); every numeric key has a sane range (docs/README-scenarios.md's key table), refused outside it.
 
 Validation happens here, before any process starts: the model checks unknown keys, wrong
 types, non-finite numbers, ranges and missing keys and tables; this module checks OD ≤ ID, a solver step larger than (or not

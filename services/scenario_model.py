@@ -334,7 +334,7 @@ REQUIRED = object()   # Key.default of a key without one
 class Key(NamedTuple):
     kind: str          # float | int | bool | str | length | braking | sections
     default: Any       # REQUIRED, or None when an absent key stays out
-    range: str | None  # "(0, 3600] s" for a numeric key (README's key table)
+    range: str | None  # "(0, 3600] s" for a numeric key (docs/README-scenarios.md's key table)
     description: str
 
 
@@ -366,7 +366,7 @@ def _bounds(t: inspect.Type) -> tuple[float, bool, float, bool]:
 
 
 def range_text(t: inspect.Type, unit: str = "") -> str:
-    """The range as the README's key table writes it, e.g. ``(0, 3600] s``."""
+    """The range as the key table of docs/README-scenarios.md writes it, e.g. ``(0, 3600] s``."""
     lo, lo_open, hi, hi_open = _bounds(t)
     return (f"{'(' if lo_open else '['}{_num_text(lo)}, {_num_text(hi)}{')' if hi_open else ']'}"
             + (f" {unit}" if unit else ""))

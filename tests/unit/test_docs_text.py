@@ -48,3 +48,13 @@ def test_pending_is_still_pending():
     for doc, heading in PENDING:
         assert INTERNAL.search(_section((REPO / doc).read_text(encoding="utf-8"), heading)), \
             f"{doc} {heading!r} has no internal references any more: remove it from PENDING"
+
+
+def test_the_readme_is_short_and_in_its_order():
+    """At most 250 lines: quick start, the walk-through, metrics and convergence, scenarios in
+    brief, outputs, then the links to the docs."""
+    text = (REPO / "README.md").read_text(encoding="utf-8")
+    assert len(text.splitlines()) <= 250, len(text.splitlines())
+    heads = [ln for ln in text.splitlines() if ln.startswith("## ")]
+    assert heads == ["## Quick start", "## Design a rod", "## Convergence: which numbers are results",
+                     "## Scenarios in brief", "## Outputs", "## More"], heads
