@@ -190,7 +190,7 @@ def test_the_scenarios_in_brief_block_runs_as_shown(tmp_path):
 
 
 def test_the_looking_at_casts_block_runs_as_shown(tmp_path):
-    """Its casts shortened to 0.1 s (every other option as shown), run side by side, then
+    """Its casts shortened to 0.05 s (every other option as shown), run side by side, then
     every command that reads them, side by side: the block's whole cast is 20 s of animation
     here, and what is tested is that each command, with its options, works on them."""
     import json
@@ -201,7 +201,7 @@ def test_the_looking_at_casts_block_runs_as_shown(tmp_path):
     casts = [c for c in cmds if c.startswith("castsim run ")]
     assert len(cmds) >= 8 and casts == cmds[:3] and all(c.startswith("castsim ") for c in cmds), cmds
     assert all("--duration 0.6 " in c for c in casts), casts
-    _run_at_once([c.replace("--duration 0.6 ", "--duration 0.1 ") for c in casts], tmp_path)
+    _run_at_once([c.replace("--duration 0.6 ", "--duration 0.05 ") for c in casts], tmp_path)
     runs = dict(zip(cmds[3:], _run_at_once(cmds[3:], tmp_path)))
     doc = json.loads(next(r.stdout for c, r in runs.items() if "--json" in c))
     assert [r["label"] for r in doc["runs"]] == ["1.68 mm", "2.1 mm", "2.5 mm"]
