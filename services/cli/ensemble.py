@@ -37,7 +37,7 @@ from castsim.services.argtypes import key_value as _key_value
 from castsim.services.argtypes import positive_int as _positive_int
 from castsim.services.argtypes import positive_seconds as _positive_float
 
-__all__ = ["add_arguments", "given_without_ensemble", "main", "run_ensemble", "add_sampling_arguments", "ensemble_size", "reporting", "set_overrides", "run_casts",
+__all__ = ["add_arguments", "given_without_ensemble", "main", "run_ensemble", "add_sampling_arguments", "add_cast_options", "ensemble_size", "reporting", "set_overrides", "run_casts",
            "MAX_NUMERICAL_BYTES"]
 
 MAX_NUMERICAL_BYTES = 1 << 20   # bytes of a --numerical converge JSON
@@ -57,14 +57,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="compare scenarios (names or TOML files) under N input sets drawn from the unmeasured "
                         "inputs' plausible ranges (`castsim scenarios show NAME` lists them): bands and verdicts")
     add_sampling_arguments(g)
-    g.add_argument("--set", dest="common", action="append", type=_key_value, default=[], metavar="KEY=VALUE",
-                   help="a dotted scenario key applied to every design (repeatable)")
-    g.add_argument("--duration", type=_positive_float, default=None, metavar="S", help="run.duration of every cast (s)")
-    g.add_argument("--parallel", type=_positive_int, default=os.cpu_count() or 1, metavar="N",
-                   help="casts at once (default: the CPU count)")
-    g.add_argument("--out-dir", default=None, metavar="DIR", help="keep the recordings there (default: not kept)")
+    add_cast_options(g, "design")
     g.add_argument("--plot", default=None, metavar="FILE", help="draw every metric's bands and differences")
-    g.add_argument("--timeout", type=_positive_float, default=None, metavar="S", help="wall-clock limit per cast (s)")
     g.add_argument("--quiet", action="store_true", help="no progress on stderr")
     g.add_argument("--engine", choices=("local", "dask"), default="local",
                    help="local (default): child processes here; dask: one task per cast (castsim sweep's engine)")
@@ -84,6 +78,18 @@ def add_sampling_arguments(g) -> None:
     g.add_argument("--numerical", default="refine", metavar="refine|none|FILE",
                    help="the numerical error a difference must exceed: refine (default: each design's input set 0 "
                         "also run refined as castsim converge does), a `castsim converge --json` FILE, or none")
+
+
+def add_cast_options(g, what: str) -> None:
+    """The cast options shared by ``castsim compare --ensemble`` and ``castsim sensitivity``:
+    --set (applied to every ``what``), --duration, --parallel, --out-dir and --timeout."""
+    g.add_argument("--set", dest="common", action="append", type=_key_value, default=[], metavar="KEY=VALUE",
+                   help=f"a dotted scenario key applied to every {what} (repeatable)")
+    g.add_argument("--duration", type=_positive_float, default=None, metavar="S", help="run.duration of every cast (s)")
+    g.add_argument("--parallel", type=_positive_int, default=os.cpu_count() or 1, metavar="N",
+                   help="casts at once (default: the CPU count)")
+    g.add_argument("--out-dir", default=None, metavar="DIR", help="keep the recordings there (default: not kept)")
+    g.add_argument("--timeout", type=_positive_float, default=None, metavar="S", help="wall-clock limit per cast (s)")
 
 
 def given_without_ensemble(p: argparse.ArgumentParser, args: argparse.Namespace) -> list[str]:

@@ -24,9 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from castsim.errors import CastsimError, ScenarioError, SetupError, exit_code
-from castsim.services.argtypes import key_value as _key_value
 from castsim.services.argtypes import positive_int as _positive_int
-from castsim.services.argtypes import positive_seconds as _positive_float
 
 __all__ = ["add_arguments", "main", "HELP", "EPILOG"]
 
@@ -50,14 +48,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="the design's seed (default 0; in the JSON)")
     p.add_argument("--inputs", default=None, metavar="NAME,...",
                    help="the inputs (default: every input with a scenario key but the regularisers; 'all' adds them)")
-    p.add_argument("--set", dest="common", action="append", type=_key_value, default=[], metavar="KEY=VALUE",
-                   help="a dotted scenario key applied to every cast (repeatable)")
-    p.add_argument("--duration", type=_positive_float, default=None, metavar="S", help="run.duration (s)")
-    p.add_argument("--parallel", type=_positive_int, default=os.cpu_count() or 1, metavar="N",
-                   help="casts at once (default: the CPU count)")
-    p.add_argument("--out-dir", default=None, metavar="DIR", help="keep the recordings there (default: not kept)")
+    from castsim.services.cli.ensemble import add_cast_options
+    add_cast_options(p, "cast")
     p.add_argument("-f", "--force", action="store_true", help="overwrite recordings in --out-dir")
-    p.add_argument("--timeout", type=_positive_float, default=None, metavar="S", help="wall-clock limit per cast (s)")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
