@@ -57,13 +57,12 @@ from typing import Any, BinaryIO, Callable, Mapping
 from castsim.errors import SetupError, SimulationError
 from castsim.protocol import keys
 from castsim.services.process import ChildProcess, stop_all
+from castsim.services.stop_grace import FINALIZE_GRACE, TERM_GRACE
 
 __all__ = ["launch", "launch_in_process", "LaunchFailed", "LaunchRefused", "check_command",
            "check_listen", "is_finalized", "MCAP_MAGIC"]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-TERM_GRACE = 3.0        # s between SIGTERM and SIGKILL
-FINALIZE_GRACE = 10.0   # s the recorder gets, after the others have stopped, to finalize its file
 REPORT_GRACE = 0.6      # s the orchestrator gets to report a child that died
 FINISH_WAIT = 10.0      # s the children get to exit on their own after a completed run
 

@@ -27,9 +27,10 @@ import time
 from pathlib import Path
 from typing import IO, Any, Callable, Iterable, Mapping, Sequence
 
+from castsim.services.stop_grace import TERM_GRACE
+
 __all__ = ["ChildProcess", "describe_returncode", "stop_all", "spawn", "TERM_GRACE", "PDEATHSIG"]
 
-TERM_GRACE = 3.0    # s between SIGTERM and SIGKILL
 LOG_TAIL = 25       # lines of a log shown by `ChildProcess.tail`
 PR_SET_PDEATHSIG = 1
 PDEATHSIG = sys.platform.startswith("linux")  # children die with their parent here

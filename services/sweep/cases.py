@@ -28,11 +28,12 @@ from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 from castsim.services.process import ChildProcess, stop_all
+from castsim.services.stop_grace import CASE_STOP_GRACE
 
 __all__ = ["split_values", "sweep_item", "expand_cases", "case_names", "varied_keys", "resume_state", "Case", "check_outputs",
            "run_cases", "format_table", "STOP_GRACE"]
 
-STOP_GRACE = 16.0  # s a case gets to stop its own services before its group is killed (launcher: 3 + 10)
+STOP_GRACE = CASE_STOP_GRACE  # s a case gets to stop its own services before its group is killed
 
 
 def split_values(text: str) -> list[str]:

@@ -58,3 +58,14 @@ def test_lazy_package_names_still_resolve():
 def test_version_still_printed():
     out = subprocess.run([sys.executable, "-m", "castsim", "--version"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and out.stdout.startswith("castsim ") and len(out.stdout.split()) == 2
+
+
+def test_a_sweep_case_outlasts_its_launchers_stop_without_importing_the_launcher():
+    """`cases.STOP_GRACE` is derived from the launcher's graces (`castsim.services.stop_grace`):
+    a case stopped by its sweep has the time its own launcher takes to stop and finalize."""
+    code = ("import castsim.services.sweep.cases as c\nimport sys\n"
+            "assert 'castsim.services.launcher' not in sys.modules, 'cases imported the launcher'\n"
+            "import castsim.services.launcher as l\n"
+            "assert c.STOP_GRACE > l.TERM_GRACE + l.FINALIZE_GRACE, (c.STOP_GRACE, l.TERM_GRACE, l.FINALIZE_GRACE)\n")
+    got = _loaded(code, ("castsim.services.launcher",))
+    assert got["castsim.services.launcher"]
