@@ -7,11 +7,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
 from castsim.recorder.reader import Recording
+from proc_helpers import wait_for_bytes
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -24,11 +24,7 @@ def test_sigterm_to_an_in_process_run_finalizes_its_recording(tmp_path, after_by
                           "--quiet", "-o", str(out)], cwd=tmp_path, env=env,
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 120
-        while not (out.exists() and out.stat().st_size > after_bytes):
-            assert p.poll() is None, p.communicate()[1][-2000:]
-            assert time.monotonic() < deadline, "the cast did not get under way"
-            time.sleep(0.02)
+        wait_for_bytes(p, out, after_bytes, 120)
         p.send_signal(signal.SIGTERM)
         _, err = p.communicate(timeout=60)
     finally:

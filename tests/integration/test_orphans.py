@@ -14,19 +14,12 @@ import pytest
 
 from castsim.recorder.reader import Recording
 from castsim.services.process import PDEATHSIG
+from proc_helpers import exited
 
 pytestmark = [pytest.mark.timeout(180),
               pytest.mark.skipif(not PDEATHSIG, reason="children die with their parent on Linux only")]
 
 NAMES = ("recorder", "rod", "line", "orchestrator")
-
-
-def _gone(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] == "Z"  # exited, waiting for its reaper
-    except FileNotFoundError:
-        return True
 
 
 def _pids(logs: Path, p, timeout: float = 60.0) -> dict[str, int]:
@@ -49,14 +42,14 @@ def _wait(cond, timeout: float, what: str) -> None:
 
 def _kill_and_check(p, pids: dict[str, int]) -> float:
     for n, pid in pids.items():
-        assert not _gone(pid), f"the {n} died before the launcher was killed"
+        assert not exited(pid), f"the {n} died before the launcher was killed"
     os.kill(p.pid, signal.SIGKILL)  # the launcher alone: no handler, no finally runs
     p.wait(10)
     t0 = time.monotonic()
     deadline = t0 + 8.0
-    while any(not _gone(pid) for pid in pids.values()) and time.monotonic() < deadline:
+    while any(not exited(pid) for pid in pids.values()) and time.monotonic() < deadline:
         time.sleep(0.05)
-    alive = [n for n, pid in pids.items() if not _gone(pid)]
+    alive = [n for n, pid in pids.items() if not exited(pid)]
     assert not alive, f"{alive} outlived the SIGKILLed launcher"
     return time.monotonic() - t0
 
@@ -113,7 +106,7 @@ def _with_run(prefix: str) -> dict[int, str]:
             cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
         except OSError:
             continue
-        if f"{prefix}-" in cmd and not _gone(int(d.name)):
+        if f"{prefix}-" in cmd and not exited(int(d.name)):
             found[int(d.name)] = cmd
     return found
 

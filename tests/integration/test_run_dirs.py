@@ -22,6 +22,7 @@ from pathlib import Path
 import pytest
 
 from castsim import stale_dirs
+from proc_helpers import exited
 
 PY = [sys.executable, "-m", "castsim"]
 REPO = Path(__file__).resolve().parents[2]
@@ -58,11 +59,7 @@ def _running(tmpdir: Path, p: subprocess.Popen) -> tuple[Path, Path, list[int]]:
 
 
 def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
+    return not exited(pid)
 
 
 def _kill_group(p: subprocess.Popen) -> None:

@@ -30,6 +30,7 @@ import pytest
 from castsim.recorder.reader import Recording
 from castsim.services.analysis.metrics import METRICS, recording_metrics
 from castsim.services.sweep.table import columns, read_csv
+from proc_helpers import exited, wait_for_bytes
 from run_sockets import descendants
 
 PY = [sys.executable, "-m", "castsim"]
@@ -233,11 +234,7 @@ def test_dask_task_co_simulates_over_its_own_zenoh_network(local, dask_scheduler
 
 
 def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return False
-    return state != "Z"
+    return not exited(pid)
 
 
 @pytest.mark.parametrize("engine", ["local", pytest.param("dask", marks=needs_dask)])
@@ -256,10 +253,7 @@ def test_ctrl_c_stops_a_sweep_its_casts_and_its_cluster(engine, tmp_path):
             time.sleep(0.3)
         assert running, "no cast started"
         # the cast under way (chunks recorded): a fixed sleep is a speed
-        first = tmp_path / "ci" / "length=8.mcap"
-        while time.monotonic() < deadline and not (first.exists() and first.stat().st_size > 20_000):
-            assert p.poll() is None, p.communicate()[1]
-            time.sleep(0.1)
+        wait_for_bytes(p, tmp_path / "ci" / "length=8.mcap", 20_000, max(deadline - time.monotonic(), 0.0), poll=0.1)
         family = descendants(p.pid)
         p.send_signal(signal.SIGINT)
         out, err = p.communicate(timeout=60)

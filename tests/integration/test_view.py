@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from castsim.recorder.reader import Recording
+from proc_helpers import wait_exited
 
 pytestmark = pytest.mark.timeout(300)
 plotly = pytest.importorskip("plotly", reason="castsim view needs plotly (pip install 'castsim[view]')")
@@ -201,15 +202,8 @@ def _wait_for_the_browser_install(limit: float = 600.0) -> None:
     """`.ci/run` installs Chromium in the background while the tests run and names its
     process in CASTSIM_BROWSER_INSTALL_PID: wait for it (at most ``limit`` s)."""
     pid = os.environ.get("CASTSIM_BROWSER_INSTALL_PID", "")
-    deadline = time.monotonic() + limit
-    while pid.isdigit() and time.monotonic() < deadline:
-        try:
-            with open(f"/proc/{pid}/stat", encoding="ascii") as f:
-                if f.read().rsplit(")", 1)[1].split()[0] == "Z":  # ended, not yet reaped
-                    return
-        except (FileNotFoundError, IndexError):
-            return
-        time.sleep(0.5)
+    if pid.isdigit():
+        wait_exited(int(pid), limit, poll=0.5)
 
 
 def _browser(profile: Path):

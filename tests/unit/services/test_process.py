@@ -16,27 +16,9 @@ from pathlib import Path
 import pytest
 
 from castsim.services.process import PDEATHSIG, ChildProcess, describe_returncode, stop_all
+from proc_helpers import wait_exited
 
 PY = sys.executable
-
-
-def _gone(pid: int, timeout: float) -> bool:
-    """True once ``pid`` has exited (a zombie waiting for its reaper counts as gone)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            with open(f"/proc/{pid}/stat", encoding="ascii") as f:
-                if f.read().rsplit(")", 1)[1].split()[0] == "Z":
-                    return True
-        except FileNotFoundError:
-            return True
-        except OSError:
-            try:
-                os.kill(pid, 0)
-            except ProcessLookupError:
-                return True
-        time.sleep(0.05)
-    return False
 
 
 def _wait_for(path: Path, timeout: float = 10.0) -> str:
@@ -114,7 +96,7 @@ def test_own_group_stop_reaps_what_the_child_started(tmp_path):
     grandchild = int(_wait_for(inner))
     c.stop(grace=1.0)
     assert c.returncode is not None
-    assert _gone(grandchild, 5.0), "the group's other process survived"
+    assert wait_exited(grandchild, 5.0), "the group's other process survived"
 
 
 def test_a_command_that_does_not_exist_raises_and_closes_its_log(tmp_path):
@@ -168,11 +150,11 @@ def test_children_die_with_a_sigkilled_parent(tmp_path, from_thread):
         kids = [int(p) for p in _wait_for(pids, 30).split()]
         time.sleep(0.3)
         for k in kids:
-            assert not _gone(k, 0.0), "a child died before its parent"
+            assert not wait_exited(k, 0.0), "a child died before its parent"
         parent.kill()
         parent.wait(10)
         for k in kids:
-            assert _gone(k, 5.0), f"child {k} outlived its SIGKILLed parent"
+            assert wait_exited(k, 5.0), f"child {k} outlived its SIGKILLed parent"
     finally:
         try:
             os.killpg(parent.pid, signal.SIGKILL)
@@ -203,8 +185,8 @@ def test_a_child_given_sigkill_as_death_signal_dies_even_if_it_ignores_sigterm(t
         time.sleep(0.5)  # both have set SIG_IGN by now (the deaf child's first statement)
         parent.kill()
         parent.wait(10)
-        assert _gone(kill, 5.0), "the SIGKILL-on-parent-death child outlived its parent"
-        assert not _gone(term, 0.5), "a child ignoring SIGTERM went with the default death signal"
+        assert wait_exited(kill, 5.0), "the SIGKILL-on-parent-death child outlived its parent"
+        assert not wait_exited(term, 0.5), "a child ignoring SIGTERM went with the default death signal"
     finally:
         for pid in (kill, term):
             if pid is not None:
