@@ -128,7 +128,9 @@ def compare(casts: Iterable[Cast | str | os.PathLike[str]], labels: Sequence[str
     """One row per cast (Casts or recording paths): ``label`` (the differing scenario values,
     as ``castsim compare`` labels them, unless ``labels``), ``file``, ``failed``, then every
     metric named with its unit (``turnover_time_s`` ...; NaN where undefined). The first
-    cast is the reference: ``<metric>_change`` columns hold (v - v0) / |v0| for the others."""
+    cast is the reference: ``<metric>_change`` columns hold (v - v0) / |v0|, and a time's
+    (unit s) ``<metric>_change_ms`` column (v - v0) in ms."""
+    from castsim.services.analysis.metrics import METRICS
     from castsim.views.scenario_diff import parse_scenario, run_labels, scenario_diff
 
     cs = [_as_cast(c) for c in casts]
@@ -142,13 +144,17 @@ def compare(casts: Iterable[Cast | str | os.PathLike[str]], labels: Sequence[str
     diff = scenario_diff([parse_scenario(c.recording.scenario_toml) for c in cs])
     labels = list(labels) if labels is not None else run_labels(diff, names)
     ref = cs[0].metrics.with_units()
+    unit = {m.column: m.unit for m in METRICS}
     rows = []
     for lab, c in zip(labels, cs):
         m = c.metrics.with_units()
         row: dict[str, Any] = {"label": lab, "file": str(c.path) if c.path else None, "failed": c.failed, **m}
         for k, v in m.items():
             v0 = ref[k]
-            row[f"{k}_change"] = (v - v0) / abs(v0) if math.isfinite(v0) and v0 != 0 else math.nan
+            if unit.get(k) == "s":  # a time: its difference in ms (a time's percentage depends on its clock's start)
+                row[f"{k}_change_ms"] = 1e3 * (v - v0)
+            else:
+                row[f"{k}_change"] = (v - v0) / abs(v0) if math.isfinite(v0) and v0 != 0 else math.nan
         rows.append(row)
     return _table(rows, table)
 

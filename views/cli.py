@@ -33,6 +33,7 @@ from castsim.recorder.bounds import printable
 from castsim.recorder.errors import RecorderError
 from castsim.recorder.reader import Recording
 
+from .compare_table import compare_values, format_compare, split_labels
 from .inspect import catalogue, format_inspect
 
 
@@ -76,8 +77,9 @@ def guarded(command: str, handler: Callable[[argparse.Namespace], int]) -> Calla
     return run
 
 
-def _open(path: str, run: str | None = None) -> Recording:
-    # the commands print one clear line per problem; the reader's log warnings would repeat it
+def open_recording(path: str, run: str | None = None) -> Recording:
+    """`Recording.open` for the commands: they print one clear line per problem, so the
+    reader's log warnings (which would repeat it) go nowhere."""
     logging.getLogger("castsim.recorder").addHandler(logging.NullHandler())
     return Recording.open(path, run=run)
 
@@ -132,7 +134,7 @@ def _failure_note(command: str, rec: Recording) -> None:
 
 def inspect_handler(args: argparse.Namespace) -> int:
     try:
-        rec = _open(args.file)
+        rec = open_recording(args.file)
     except RecorderError as exc:
         say(f"castsim inspect: {exc}", file=sys.stderr)
         return 1
@@ -169,7 +171,7 @@ def plot_handler(args: argparse.Namespace) -> int:
         return 1
     try:
         times = parse_times(args.times) if args.times else None
-        rec = _open(args.file)
+        rec = open_recording(args.file)
         why = problem(rec, "plot")
         if why is not None:
             raise RecorderError(why)
@@ -180,83 +182,6 @@ def plot_handler(args: argparse.Namespace) -> int:
         return 1
     say(f"wrote {path}")
     return 0
-
-
-EXTRA_ROWS = (("duration", "recorded span", "s"), ("mean_iterations", "coupling iterations / window (mean)", ""))
-"""compare's rows after the cast's metrics: of `castsim.views.analysis.cast_figures`."""
-
-
-def _compare_rows() -> list[tuple[str, str, str]]:
-    """The table's rows: (metric key, label, unit) — `castsim.services.analysis.metrics.METRICS`,
-    then `EXTRA_ROWS`."""
-    from castsim.services.analysis.metrics import METRICS
-
-    return [(m.name, m.label, m.unit) for m in METRICS] + list(EXTRA_ROWS)
-
-
-def _compare_values(rec: Recording) -> dict[str, float]:
-    """The metrics of one recording (`recording_metrics`, NaN for what it lacks), and
-    the `EXTRA_ROWS` figures."""
-    from castsim.services.analysis.metrics import recording_metrics
-
-    from .analysis import cast_figures
-
-    figs = cast_figures(rec).as_dict()
-    try:
-        values = recording_metrics(rec)
-    except (RecorderError, ValueError, IndexError, ArithmeticError) as exc:  # a failed run's fragment, odd times
-        logging.getLogger(__name__).debug("%s: metrics: %s", rec.path, exc)
-        values = {}
-    return {**{k: math.nan for k, _, _ in _compare_rows()}, **values,
-            **{k: figs[k] for k, _, _ in EXTRA_ROWS}}
-
-
-def _relative(v: float, ref: float) -> str:
-    # no percentage against a reference at rounding level (a rigid rod's dip is 1e-17 m)
-    if not (math.isfinite(v) and math.isfinite(ref)) or abs(ref) <= 1e-9 * max(abs(v), 1e-300):
-        return ""
-    return f" ({100.0 * (v - ref) / abs(ref):+.1f}%)"
-
-
-def format_compare(labels: list[str], figs: list[dict[str, float]],
-                   rows: list[tuple[str, str, str]] | None = None,
-                   failed: list[bool] | None = None) -> str:
-    """Markdown table: one row per metric, one column per recording; from the second
-    column on, each value with its relative change against the first (``+4.2%``). A
-    failed run's column heading says FAILED; a metric no run has is left out."""
-    rows = rows if rows is not None else _compare_rows()
-    failed = failed or [False] * len(labels)
-    heads = [f"{lab} (FAILED)" if bad and "(FAILED)" not in lab else lab for lab, bad in zip(labels, failed)]
-    cells: list[tuple[str, list[str]]] = []
-    for key, label, unit in rows:
-        vals = [f.get(key, math.nan) for f in figs]
-        if all(not math.isfinite(v) for v in vals):
-            continue
-        name = f"{label} ({unit})" if unit else label
-        texts = [f"{vals[0]:.4g}" if math.isfinite(vals[0]) else "-"]
-        # the change against the first run; none for a failed run (its metrics cover a part)
-        texts += [(f"{v:.4g}" + ("" if bad or failed[0] else _relative(v, vals[0]))) if math.isfinite(v) else "-"
-                  for v, bad in zip(vals[1:], failed[1:])]
-        cells.append((name, texts))
-    if any(failed):
-        cells.insert(0, ("run", ["FAILED" if bad else "completed" for bad in failed]))
-    w = max([len(n) for n, _ in cells] + [len("metric")])
-    cws = [max([12, len(h)] + [len(t[i]) for _, t in cells]) for i, h in enumerate(heads)]
-    out = [f"| {'metric':<{w}} | " + " | ".join(f"{h:>{cw}}" for h, cw in zip(heads, cws)) + " |",
-           "|" + "-" * (w + 2) + "|" + "|".join("-" * (cw + 1) + ":" for cw in cws) + "|"]
-    for name, texts in cells:
-        out.append(f"| {name:<{w}} | " + " | ".join(f"{t:>{cw}}" for t, cw in zip(texts, cws)) + " |")
-    return "\n".join(out)
-
-
-def _split_labels(text: str, n: int) -> list[str]:
-    labels = [s.strip() for s in text.split(",")]
-    if len(labels) != n or not all(labels):
-        raise ValueError(f"--labels: {len(labels)} label{'s' if len(labels) != 1 else ''} for {n} "
-                         f"recordings (give one non-empty label per recording, comma-separated)")
-    if len(set(labels)) != n:
-        raise ValueError(f"--labels: labels must differ ({text!r})")
-    return labels
 
 
 def compare_problem(rec: Recording) -> str | None:
@@ -294,12 +219,12 @@ def compare_handler(args: argparse.Namespace) -> int:
             say(f"castsim compare: error: {exc}", file=sys.stderr)
             return 2
     try:
-        given = _split_labels(args.labels, len(files)) if args.labels is not None else None
+        given = split_labels(args.labels, len(files)) if args.labels is not None else None
     except ValueError as exc:
         say(f"castsim compare: error: {exc}", file=sys.stderr)
         return 2
     try:
-        recs = [_open(f) for f in files]
+        recs = [open_recording(f) for f in files]
         for r in recs:
             why = compare_problem(r)
             if why is not None:
@@ -317,7 +242,7 @@ def compare_handler(args: argparse.Namespace) -> int:
     marked = [f"{lab} (FAILED)" if bad else lab for lab, bad in zip(labels, failed)]
     for r in recs:
         _failure_note("compare", r)
-    figs = [_compare_values(r) for r in recs]
+    figs = [compare_values(r) for r in recs]
     if args.json:
         from .scenario_diff import format_value
 
@@ -375,7 +300,7 @@ def export_foxglove_handler(args: argparse.Namespace) -> int:
             say(f"castsim export-foxglove: error: {exc}", file=sys.stderr)
             return 2
     try:
-        rec = _open(args.file, run=args.run)
+        rec = open_recording(args.file, run=args.run)
         why = problem(rec, "export-foxglove")
         if why is not None:
             raise RecorderError(why)
@@ -410,7 +335,7 @@ def animate_handler(args: argparse.Namespace) -> int:
         say(f"castsim animate: error: {exc}", file=sys.stderr)
         return 2
     try:
-        rec = _open(args.file)
+        rec = open_recording(args.file)
         why = problem(rec, "animate")
         if why is not None:
             raise RecorderError(why)
@@ -436,7 +361,7 @@ def export_csv_handler(args: argparse.Namespace) -> int:
     from .export_csv import check_targets, export_csv
 
     try:
-        rec = _open(args.file, run=args.run)
+        rec = open_recording(args.file, run=args.run)
         why = problem(rec, "export-csv")
         if why is not None:
             raise RecorderError(why)
@@ -522,7 +447,7 @@ def _add_compare(subparsers: Any) -> None:
         description="Compare two or more recordings: the keys in which their scenarios differ "
                     "(printed first; each run is labelled by its differing values, or by file "
                     "name when the scenarios are the same), a table of the cast's metrics (one "
-                    "column per recording, with the change relative to the first) and, with --out, an "
+                    "column per recording, with the change against the first: relative, a time's in ms) and, with --out, an "
                     "overlay figure. A recording of a failed run is shown, marked FAILED. With "
                     "--ensemble N the FILEs are scenarios, each cast under the same N input sets: "
                     "bands, paired differences and verdicts.")

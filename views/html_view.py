@@ -10,7 +10,7 @@ The page holds plotly.js itself (no CDN: it opens with the network off) and:
   free end at window ends), with a marker of the slider's time, and measured points when
   given (`MeasuredPoint`: by default the measured Cast #1's for a ``cast1`` recording,
   `cast1_points`);
-- the metrics table: `castsim compare`'s rows and values (`castsim.views.cli`), headed by
+- the metrics table: `castsim compare`'s rows and values (`castsim.views.compare_table`), headed by
   how each run ended and whether its metrics are converged
   (`castsim.services.analysis.converge.resolution_note` of the recorded scenario).
 
@@ -179,9 +179,9 @@ def cast_data(rec: Recording, label: str,
               measured: Callable[[Recording], list[MeasuredPoint]] = cast1_points) -> CastData:
     """The page's data of one recording; ``measured(rec)``: its measured points ([] for none).
     The label, the ending and the notes (from the file) are shown as plain text (`page_text`)."""
-    from .cli import _compare_values  # compare's table: the same metrics, the same reading
+    from .compare_table import compare_values  # compare's table: the same metrics, the same reading
 
-    values = _compare_values(rec)
+    values = compare_values(rec)
     line_t, line_pos = _shapes(rec, "line")
     rod_t, rod_pos = _shapes(rec, "rod")
     tip_t, tip_speed = _tip_speed(rec)
@@ -253,10 +253,10 @@ def _fmt(v: float) -> str:
 def metrics_table(casts: Sequence[CastData]) -> tuple[list[str], list[list[str]]]:
     """(header, columns) of the metrics table: the run's ending, whether its metrics are
     converged, then compare's rows (a metric no run has is left out), label with unit."""
-    from .cli import _compare_rows
+    from .compare_table import compare_rows
 
     names, cols = ["run", "metrics"], [[c.status, c.convergence] for c in casts]
-    for key, label, unit in _compare_rows():
+    for key, label, unit in compare_rows():
         vals = [c.values.get(key, math.nan) for c in casts]
         if not any(math.isfinite(v) for v in vals):
             continue

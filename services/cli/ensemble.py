@@ -117,9 +117,9 @@ def _inputs(text: str | None) -> list[str]:
 def _labels(args: argparse.Namespace) -> list[str]:
     files = list(args.files)
     if args.labels is not None:
-        from castsim.views.cli import _split_labels
+        from castsim.views.compare_table import split_labels
         try:
-            return _split_labels(args.labels, len(files))
+            return split_labels(args.labels, len(files))
         except ValueError as exc:
             raise SetupError(str(exc)) from None
     stems = [Path(f).stem for f in files]

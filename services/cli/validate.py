@@ -90,7 +90,7 @@ def _validate(args: argparse.Namespace) -> int:
     from castsim.services.analysis import events as evs
     from castsim.services.analysis import validate as va
     from castsim.services.analysis.summary import json_safe, print_failure
-    from castsim.views.cli import _open, check_image, problem, say
+    from castsim.views.cli import check_image, open_recording, problem, say
 
     def fail(message: str, code: int) -> int:
         print_failure("validate", message, as_json=args.json)
@@ -99,7 +99,7 @@ def _validate(args: argparse.Namespace) -> int:
     try:
         if args.plot is not None:
             check_image(args.plot, args.force, flag="--plot")
-        rec = _open(args.file)
+        rec = open_recording(args.file)
         why = problem(rec, "validate")
         if why is not None:
             return fail(why, 2)

@@ -40,9 +40,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def _labels(args: argparse.Namespace, recs) -> list[str]:
     if args.labels is not None:
-        from castsim.views.cli import _split_labels
+        from castsim.views.compare_table import split_labels
 
-        return _split_labels(args.labels, len(recs))
+        return split_labels(args.labels, len(recs))
     stems = [r.path.stem for r in recs]
     names = stems if len(set(stems)) == len(stems) else [str(r.path) for r in recs]
     return [f"{n} ({r.scenario_name})" if r.scenario_name and r.scenario_name != n else n
@@ -69,9 +69,9 @@ def main(args: argparse.Namespace) -> int:
 def _write(args: argparse.Namespace, out) -> int:
     from castsim.recorder.errors import RecorderError
     from castsim.views import html_view
-    from castsim.views.cli import _open, compare_problem, say
+    from castsim.views.cli import compare_problem, open_recording, say
 
-    recs = [_open(f) for f in args.files]
+    recs = [open_recording(f) for f in args.files]
     for r in recs:
         why = compare_problem(r)
         if why is not None:

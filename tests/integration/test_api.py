@@ -152,6 +152,9 @@ def test_compare_rows_label_by_difference():
     assert v0 == c.metrics["line_kinetic_peak"] and v1 == other.metrics["line_kinetic_peak"] and v0 != v1
     assert rows[0]["line_kinetic_peak_J_change"] == 0.0
     assert rows[1]["line_kinetic_peak_J_change"] == pytest.approx((v1 - v0) / abs(v0), rel=1e-12)
+    t0, t1 = rows[0]["fly_speed_10ms_time_s"], rows[1]["fly_speed_10ms_time_s"]  # a time: its change in ms
+    assert rows[1]["fly_speed_10ms_time_s_change_ms"] == pytest.approx(1e3 * (t1 - t0), rel=1e-12, abs=1e-12)
+    assert "fly_speed_10ms_time_s_change" not in rows[1] and "fly_speed_10ms_m_s_change" in rows[1]
     with pytest.raises(ValueError, match="at least two"):
         castsim.compare([c])
 

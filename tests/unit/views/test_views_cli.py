@@ -162,3 +162,29 @@ def test_a_missing_input_file_is_a_usage_error(tmp_path, capsys, argv):
     err = capsys.readouterr().err.strip()
     assert err == f"castsim {argv[0]}: error: {missing}: no such file", err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ok.mcap"]  # nothing written
+
+
+def test_compare_shows_a_time_change_in_ms_and_a_speed_change_in_percent(tmp_path, capsys):
+    """The recorded span (s) of a 0.2 s and a 0.15 s recording: -50.0 ms, not -25.0 %; the
+    raw fly-speed peak (m/s) keeps its relative change."""
+    a, b = tmp_path / "long.mcap", tmp_path / "short.mcap"
+    record(a, windows=200, shape_every=25)
+    record(b, windows=150, shape_every=25)
+    assert main(["compare", str(a), str(b)]) == 0
+    out = capsys.readouterr().out
+    span = next(ln for ln in out.splitlines() if ln.startswith("| recorded span (s)"))
+    cell = span.strip("|").split("|")[2].split()
+    assert float(cell[0]) == pytest.approx(0.149) and cell[1:] == ["(-50.0", "ms)"], span  # windows 1..150 ms
+    assert "%" not in span
+    fly = next(ln for ln in out.splitlines() if ln.startswith("| fly speed, raw peak"))
+    va, vb = (float(c.split()[0]) for c in fly.strip("|").split("|")[1:3])
+    assert fly.strip("|").split("|")[2].split()[1] == f"({100 * (vb - va) / abs(va):+.1f}%)", fly
+
+
+def test_change_text_of_a_time_is_its_difference_in_ms():
+    from castsim.views.compare_table import change_text, difference_unit
+
+    assert change_text(0.512, 0.5, "s") == " (+12.0 ms)" and change_text(0.5, 0.5, "s") == " (+0.0 ms)"
+    assert change_text(21.0, 20.0, "m/s") == " (+5.0%)" and change_text(1.0, 0.0, "m") == ""
+    assert change_text(math.nan, 0.5, "s") == "" and difference_unit("s") == (1e3, "ms")
+    assert difference_unit("m/s") == (1.0, "m/s")

@@ -128,3 +128,23 @@ def test_the_report_reads_the_commands_json_back(tmp_path):
     assert "| loop height (1 m behind the front) (m) | 0.5 [0.5, 0.59]" in text and "higher" in text
     assert "turn-over" not in text
     assert plot_bands(doc, tmp_path / "b.png").stat().st_size > 5000
+
+
+def test_the_report_shows_a_time_difference_in_ms(tmp_path):
+    """A paired difference of the turn-over time (s) is shown in ms, its numerical error too;
+    a length's stays in m. The JSON keeps SI (s)."""
+    from castsim.services.designer.ensemble_report import format_ensemble, plot_bands
+
+    values = {"A": {"turnover_time": [0.50, 0.51, 0.52], "loop_height": [1.0, 1.1, 1.2]},
+              "B": {"turnover_time": [0.52, 0.53, 0.545], "loop_height": [1.5, 1.6, 1.8]}}
+    doc = {"labels": ["A", "B"], "numerical": {"how": "a file"}, "failed": [],
+           "sampling": {"n": 3, "seed": 0, "sampler": "lhs", "inputs": ["line.Cs"], "held": {"A": [], "B": []}},
+           **ens.summarise(["A", "B"], values, errors={"A": {"turnover_time": 0.001}, "B": {"turnover_time": 0.002}})}
+    assert doc["differences"]["turnover_time"]["B"]["median"] == pytest.approx(0.02)  # s in the JSON
+    text = format_ensemble(doc)
+    row = next(ln for ln in text.splitlines() if ln.startswith("| turn-over time (ms)"))
+    # B - A = 20, 20, 25 ms: median 20, 95th percentile 20 + 0.9 * 5
+    assert "| 20 [20, 24.5]" in row and "±3 " in row, row
+    assert "| turn-over time (s)" in text  # the bands themselves stay in s
+    assert "| loop height (1 m behind the front) (m) | 0.5 [0.5, 0.59]" in text
+    assert plot_bands(doc, tmp_path / "b.png").stat().st_size > 5000
