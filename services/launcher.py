@@ -60,7 +60,7 @@ from castsim.services.process import ChildProcess, stop_all
 from castsim.services.stop_grace import FINALIZE_GRACE, TERM_GRACE
 
 __all__ = ["launch", "launch_in_process", "LaunchFailed", "LaunchRefused", "check_command",
-           "check_listen", "is_finalized", "MCAP_MAGIC"]
+           "check_listen", "is_finalized", "socket_dir", "MCAP_MAGIC"]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 REPORT_GRACE = 0.6      # s the orchestrator gets to report a child that died
@@ -214,7 +214,7 @@ def _socket_problem(path: Path) -> str | None:
     return f"holds {' '.join(bad)}, which a zenoh endpoint cannot" if bad else None
 
 
-def _socket_dir(secret, names) -> tuple[Path, bool]:
+def socket_dir(secret, names) -> tuple[Path, bool]:
     """A private (0700) directory for the sockets ``<name>.sock``: (it, made here). The
     secret's own when the launcher made it, else a new ``castsim-net-*`` under TMPDIR, else
     under /tmp when TMPDIR's paths are too long for a socket; `LaunchRefused` (TMPDIR) if none fits."""
@@ -313,7 +313,7 @@ def launch(scenario, *, run: str, out: Path, log_dir: Path,
                 secret.cleanup()
             raise LaunchFailed(str(exc)) from None
         try:
-            sock_dir, made = _socket_dir(secret, ["hub", *argvs])
+            sock_dir, made = socket_dir(secret, ["hub", *argvs])
             net_dir = sock_dir if made else None
             if net_dir is not None:
                 stale_dirs.mark(net_dir)

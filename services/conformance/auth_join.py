@@ -44,11 +44,11 @@ class AuthenticatedNetwork:
         from castsim.protocol.session import ZenohSettings, open_session
 
         from castsim.errors import CastsimError
-        from castsim.services.launcher import _socket_dir  # the launcher's own choice of directory
+        from castsim.services.launcher import socket_dir  # the launcher's own choice of directory
 
         self.secret = RunSecret.create()
         try:
-            where, made = _socket_dir(self.secret, ["hub", self.role])
+            where, made = socket_dir(self.secret, ["hub", self.role])
         except CastsimError as exc:  # TMPDIR too long for a socket path
             self.problem = str(exc)
             return None
