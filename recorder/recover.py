@@ -1,4 +1,4 @@
-"""Recover a recording that was never finalized (``castsim recover IN.mcap OUT.mcap``).
+"""Recover a recording that was never finalized (``castsim recover IN.mcap -o OUT.mcap``).
 
 A recorder killed with SIGKILL leaves an MCAP file without summary or footer, usually
 ending inside a record. `recover` scans the file's top-level records from the start

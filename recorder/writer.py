@@ -389,7 +389,7 @@ class McapRecorder:
                 why = "no space left on device"
             self.failed = RecorderWriteError(
                 f"cannot write {self.path}: {why} ({self.message_count} messages written; the complete "
-                f"chunks are recoverable: castsim recover {self.path} FIXED.mcap)")
+                f"chunks are recoverable: castsim recover {self.path} -o FIXED.mcap)")
             self.failed.errno = exc.errno
             raise self.failed from exc
 

@@ -150,3 +150,36 @@ def report_value_errors(parser: argparse.ArgumentParser, prog: str) -> None:
             print(f"{prog}: error: {exc}", file=sys.stderr, flush=True)
             return 1
     parser.set_defaults(func=guarded)
+
+
+def add_output(parser: argparse.ArgumentParser, metavar: str, help: str, *, dest: str = "out",
+               directory: bool = False, positional_help: str | None = None) -> None:
+    """The output of a command that writes a file, ``-o/--out FILE`` (``-o/--out-dir DIR``
+    when it writes into a directory), into ``dest``; the positional form is taken too
+    (`outputs` resolves the two): hidden and deprecated, or shown with ``positional_help``."""
+    parser.add_argument(f"{dest}_positional", nargs="?", default=None, metavar=metavar,
+                        help=argparse.SUPPRESS if positional_help is None else positional_help)
+    flag = "--out-dir" if directory else "--out"
+    parser.add_argument("-o", flag, dest=dest, default=None, metavar=metavar, help=help)
+    specs = dict(parser.get_default("output_specs") or {})
+    specs[dest] = (parser, f"-o/{flag}", positional_help is None)
+    parser.set_defaults(output_specs=specs)
+
+
+def outputs(args: argparse.Namespace) -> None:
+    """Resolve the outputs `add_output` declared: ``args.<dest>`` is the path given as -o or
+    positionally (a deprecated positional prints a note on stderr); neither or both is a usage
+    error (the parser's: usage, exit 2). Idempotent."""
+    import sys
+
+    for dest, (parser, flag, deprecated) in (getattr(args, "output_specs", None) or {}).items():
+        given, old = getattr(args, dest), getattr(args, f"{dest}_positional", None)
+        if old is not None and given is not None:
+            parser.error(f"{flag} {given!r} and a positional output {old!r}: give the output once, as {flag}")
+        if old is None and given is None:
+            parser.error(f"the output is missing: give it as {flag}")
+        if old is not None:
+            if deprecated:
+                print(f"{parser.prog}: note: the positional output is deprecated, write -o {old}", file=sys.stderr)
+            setattr(args, dest, old)
+            setattr(args, f"{dest}_positional", None)

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from castsim.outputs import OutputRefused, check_output
+from castsim.services.argtypes import add_output, outputs
 from castsim.services.argtypes import positive_int as _positive_int
 
 from castsim.recorder.bounds import printable
@@ -51,6 +52,7 @@ def guarded(command: str, handler: Callable[[argparse.Namespace], int]) -> Calla
     problem instead of ending in a traceback. Numeric warnings on such data are
     silenced: the figures show what there is."""
     def run(args: argparse.Namespace) -> int:
+        outputs(args)  # a missing output is a usage error before a missing input is looked for
         files = getattr(args, "files", None) or [getattr(args, "file", "?")]
         # compare --ensemble takes scenario names too: its own loader names a missing one
         missing = None if getattr(args, "ensemble", None) is not None else \
@@ -100,7 +102,7 @@ def problem(rec: Recording, command: str) -> str | None:
                 f"castsim recording; give castsim {command} the recording it was made from")
     if rec.recovery is not None:
         why = "damaged" if rec.recovery.damaged else "not finalized (recorder killed, or its disk full)"
-        return (f"{p} is {why}: {rec.recovery.describe()}; `castsim recover {p} FIXED.mcap` writes "
+        return (f"{p} is {why}: {rec.recovery.describe()}; `castsim recover {p} -o FIXED.mcap` writes "
                 f"its intact messages to a finalized copy")
     if rec.message_count == 0:
         return f"{p} holds no messages ({len(rec.keys())} channels, all empty)"
@@ -270,14 +272,15 @@ def compare_handler(args: argparse.Namespace) -> int:
 
 
 def _refuse_copy_out(command: str, args: argparse.Namespace) -> int:
-    """2 (the reason printed) when OUT.mcap may not be written — IN.mcap itself, or refused by
-    `check_output` — else 0."""
+    """2 (the reason printed) when OUT.mcap may not be written —
+    IN.mcap itself, or refused by `check_output` — else 0."""
+    outputs(args)
     src, out = Path(args.file), Path(args.out)
     if src.exists() and out.exists() and src.samefile(out):
-        say(f"castsim {command}: error: OUT.mcap must differ from IN.mcap ({out})", file=sys.stderr)
+        say(f"castsim {command}: error: --out must differ from IN.mcap ({out})", file=sys.stderr)
         return 2
     try:
-        check_output(args.out, force=args.force, flag="OUT.mcap")
+        check_output(args.out, force=args.force, flag="--out")
     except OutputRefused as exc:
         say(f"castsim {command}: error: {exc}", file=sys.stderr)
         return 2
@@ -360,6 +363,7 @@ def animate_handler(args: argparse.Namespace) -> int:
 def export_csv_handler(args: argparse.Namespace) -> int:
     from .export_csv import check_targets, export_csv
 
+    outputs(args)
     try:
         rec = open_recording(args.file, run=args.run)
         why = problem(rec, "export-csv")
@@ -479,13 +483,14 @@ def _add_export_foxglove(subparsers: Any) -> None:
                     "y up -> Foxglove x, z) and numeric series for the Plot panel "
                     "(e.g. /castsim/rod/tip.vel.x). Log time = sim time.")
     p.add_argument("file", metavar="IN.mcap")
-    p.add_argument("out", metavar="OUT.mcap")
+    add_output(p, "OUT.mcap", "the Foxglove MCAP to write (required; the older positional OUT.mcap "
+                              "still works, deprecated)")
     p.add_argument("--every", type=_positive_int, default=1, metavar="N",
                    help="keep every Nth shape snapshot in the scene (default 1: all)")
     p.add_argument("--run", default=None, help="run id of a multi-run recording")
     p.add_argument("--layout", default=None, metavar="LAYOUT.json",
                    help="where to write the Foxglove layout (3D scene, line speeds, tip force; "
-                        "default: OUT.layout.json next to OUT.mcap)")
+                        "default: OUT.layout.json next to --out)")
     p.add_argument("--no-layout", action="store_true", help="write no layout file")
     _add_force(p)
     p.set_defaults(func=guarded("export-foxglove", export_foxglove_handler))
@@ -531,12 +536,13 @@ def _add_animate(subparsers: Any) -> None:
 def _add_export_csv(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "export-csv", help="write a recording's tip, tip force, line diagnostics and shapes as tidy CSV",
-        description="Write tidy CSV files into DIR (created when missing): tip.csv, tip_force.csv, "
+        description="Write tidy CSV files into -o DIR (created when missing): tip.csv, tip_force.csv, "
                     "line_diagnostics.csv, status.csv, rod_shape.csv, line_shape.csv (shapes in long "
                     "format: t_s, window, node, x_m, y_m). One header row, SI units in the column "
                     "names, committed windows only. Existing files are refused without -f.")
     p.add_argument("file", metavar="FILE.mcap")
-    p.add_argument("dir", metavar="DIR")
+    add_output(p, "DIR", "the directory to write the CSV files into (required; created when missing; the "
+                         "older positional DIR still works, deprecated)", dest="dir", directory=True)
     p.add_argument("--run", default=None, help="run id of a multi-run recording")
     _add_force(p)
     p.set_defaults(func=guarded("export-csv", export_csv_handler))
@@ -549,7 +555,8 @@ def _add_recover(subparsers: Any) -> None:
                     "a finalized copy of every complete chunk's messages, channels, schemas "
                     "and metadata. Exit 0 when something was recovered, 1 when nothing.")
     p.add_argument("file", metavar="IN.mcap")
-    p.add_argument("out", metavar="OUT.mcap")
+    add_output(p, "OUT.mcap", "the finalized copy to write (required; the older positional OUT.mcap "
+                              "still works, deprecated)")
     p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
                    help="chunk compression of the copy (default zstd)")
     _add_force(p)

@@ -1,4 +1,4 @@
-"""Export a recording as tidy CSV files (``castsim export-csv FILE.mcap DIR``).
+"""Export a recording as tidy CSV files (``castsim export-csv FILE.mcap -o DIR``).
 
 One file per kind of data, one header row, SI units in the column names, committed
 windows only (of the messages of a window republished per coupling iteration, the

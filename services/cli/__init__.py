@@ -189,7 +189,8 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
         description="Co-simulation of a fly cast: FE rod + fly line (a chain of cylinders with\n"
                     "drag, bending stiffness, leader and fly) over Eclipse Zenoh, recorded to MCAP.\n"
                     "`castsim run` runs the paper's flexible cast with the converged line;\n"
-                    "`castsim COMMAND --help` tells more of each command.")
+                    "`castsim COMMAND --help` tells more of each command. A command that writes\n"
+                    "a file takes it as -o/--out FILE (one that writes a directory: -o/--out-dir DIR).")
     parser.add_argument("--version", action=_VersionAction)
     # the commands are listed by group in the epilog (argparse lists subcommands in one list)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", help=argparse.SUPPRESS, prog="castsim")

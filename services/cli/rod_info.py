@@ -71,7 +71,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="grip point of the swing weight, m from the butt or with a unit (default 0.15)")
     p.add_argument("--elements", type=_positive_int, default=None, metavar="N",
                    help="FE elements for frequencies and nonlinear statics (default: rod.n_elements)")
-    p.add_argument("--plot", default=None, metavar="OUT.png",
+    p.add_argument("--plot", "-o", "--out", dest="plot", default=None, metavar="OUT.png",
                    help="write deflection curves, EI(s) and mass(s) along the rod (refused if it exists)")
     p.add_argument("-f", "--force", action="store_true", help="overwrite an existing --plot file")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object (SI units)")

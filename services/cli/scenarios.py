@@ -3,7 +3,7 @@
     castsim scenarios [list] [--json]          each name with its one-line description
     castsim scenarios show NAME                print the scenario's TOML (every key commented), then
                                                its unmeasured inputs with their plausible ranges
-    castsim scenarios copy NAME FILE [-f]      write an editable copy (refuses an existing FILE)
+    castsim scenarios copy NAME FILE [-f]      write an editable copy (or -o FILE) (refuses an existing FILE)
     castsim scenarios schema                   print the JSON Schema of a scenario file (for editors)
 
 They are read with ``importlib.resources``, so this works from an installed wheel as
@@ -17,6 +17,7 @@ import sys
 from importlib import resources
 
 from castsim.outputs import OutputRefused, check_output
+from castsim.services.argtypes import add_output, outputs
 from castsim.services.scenario import DEFAULT_SCENARIO, ScenarioError, loads_scenario, shipped_scenarios
 
 __all__ = ["add_parser", "scenario_text", "descriptions"]
@@ -69,7 +70,8 @@ def _show(args: argparse.Namespace) -> int:
 
 def _copy(args: argparse.Namespace) -> int:
     text = scenario_text(args.name)
-    out = check_output(args.file, force=args.force, flag="FILE")
+    outputs(args)
+    out = check_output(args.out, force=args.force, flag="FILE")
     out.write_text(text, encoding="utf-8")
     print(f"castsim scenarios: wrote {out} (a copy of {args.name}; run it with `castsim run {out}`)",
           file=sys.stderr)
@@ -118,7 +120,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     show.set_defaults(action=_show)
     copy = sub.add_parser("copy", help="write an editable copy of a shipped scenario")
     copy.add_argument("name", metavar="NAME", help=f"a shipped scenario ({names})")
-    copy.add_argument("file", metavar="FILE", help="the file to write (refused if it exists, unless --force)")
+    add_output(copy, "FILE", "the file to write, as -o FILE or after NAME (refused if it exists, unless --force)",
+               positional_help="the file to write (or -o FILE)")
     copy.add_argument("-f", "--force", action="store_true", help="overwrite an existing FILE")
     copy.set_defaults(action=_copy)
     sch = sub.add_parser("schema", help="print the JSON Schema of a scenario file (for editors; the same as "

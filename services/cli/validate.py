@@ -53,7 +53,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="turn the report into pass/fail (exit 1 when a check fails); given keys replace "
                         "the issue's goals (below), bare --tolerance keeps them")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
-    p.add_argument("--plot", "-o", dest="plot", default=None, metavar="FILE",
+    p.add_argument("--plot", "-o", "--out", dest="plot", default=None, metavar="FILE",
                    help="write the figure (measured points over the simulated tip speed, chord, butt angle)")
     p.add_argument("-f", "--force", action="store_true", help="overwrite the --plot file")
     p.add_argument("--chord-base", type=_non_negative, default=CHORD_BASE_S, metavar="M",

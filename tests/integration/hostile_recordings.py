@@ -407,9 +407,9 @@ VIEW_ARGS = {
     "plot": lambda f, out: ["plot", str(f), "-o", str(out / f"{f.stem}.png")],
     "compare": lambda f, out: ["compare", str(f), str(f), "-o", str(out / f"{f.stem}-compare.png")],
     "animate": lambda f, out: ["animate", str(f), "-o", str(out / f"{f.stem}.gif"), "-q", "--dpi", "20"],
-    "export-foxglove": lambda f, out: ["export-foxglove", str(f), str(out / f"{f.stem}-fox.mcap")],
-    "export-csv": lambda f, out: ["export-csv", str(f), str(out / f"{f.stem}-csv")],
-    "recover": lambda f, out: ["recover", str(f), str(out / f"{f.stem}-recovered.mcap")],
+    "export-foxglove": lambda f, out: ["export-foxglove", str(f), "-o", str(out / f"{f.stem}-fox.mcap")],
+    "export-csv": lambda f, out: ["export-csv", str(f), "-o", str(out / f"{f.stem}-csv")],
+    "recover": lambda f, out: ["recover", str(f), "-o", str(out / f"{f.stem}-recovered.mcap")],
     "view": lambda f, out: ["view", str(f), "-o", str(out / f"{f.stem}.html"), "-f"],  # a file may come twice
 }
 

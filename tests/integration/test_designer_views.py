@@ -165,7 +165,7 @@ def test_animate_gif_frame_count(casts):
 def test_export_csv_equals_the_recorded_messages(casts):
     from castsim.views.export_csv import CSV_FILES, read_csv
 
-    r = castsim(casts, "export-csv", "b.mcap", "csv")
+    r = castsim(casts, "export-csv", "b.mcap", "-o", "csv")
     assert r.returncode == 0, r.stderr
     d = casts / "csv"
     assert sorted(p.name for p in d.iterdir()) == sorted(CSV_FILES)
@@ -202,16 +202,16 @@ def test_export_csv_equals_the_recorded_messages(casts):
     # existing files are refused without -f, untouched; -f overwrites
     before = (d / "tip.csv").read_bytes()
     (d / "tip.csv").write_text("mine\n")
-    r = castsim(casts, "export-csv", "b.mcap", "csv")
+    r = castsim(casts, "export-csv", "b.mcap", "-o", "csv")
     assert r.returncode == 2 and "--force" in r.stderr and (d / "tip.csv").read_text() == "mine\n"
-    r = castsim(casts, "export-csv", "b.mcap", "csv", "-f")
+    r = castsim(casts, "export-csv", "b.mcap", "-o", "csv", "-f")
     assert r.returncode == 0 and (d / "tip.csv").read_bytes() == before
 
 
 def test_foxglove_layout_beside_the_export(casts):
     from castsim.views.foxglove_layout import panel_ids, plot_paths
 
-    r = castsim(casts, "export-foxglove", "a.mcap", "fox.mcap")
+    r = castsim(casts, "export-foxglove", "a.mcap", "-o", "fox.mcap")
     assert r.returncode == 0, r.stderr
     layout = json.loads((casts / "fox.layout.json").read_text())
     ids = list(panel_ids(layout["layout"]))
@@ -231,7 +231,7 @@ def test_foxglove_layout_beside_the_export(casts):
             value = value[part]
         assert isinstance(value, float), path
     # refused without -f next time (the layout too), none with --no-layout
-    r = castsim(casts, "export-foxglove", "a.mcap", "fox2.mcap", "--layout", "fox.layout.json")
+    r = castsim(casts, "export-foxglove", "a.mcap", "-o", "fox2.mcap", "--layout", "fox.layout.json")
     assert r.returncode == 2 and "--layout" in r.stderr and not (casts / "fox2.mcap").exists()
-    r = castsim(casts, "export-foxglove", "a.mcap", "fox3.mcap", "--no-layout")
+    r = castsim(casts, "export-foxglove", "a.mcap", "-o", "fox3.mcap", "--no-layout")
     assert r.returncode == 0 and not (casts / "fox3.layout.json").exists()

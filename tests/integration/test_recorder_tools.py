@@ -45,7 +45,7 @@ def made(tmp_path_factory):
     r = castsim(d, "run", "rigid-paper", "--duration", "0.05", "--coupling", "explicit",
                 "--set", "coupling.max_force=0.05", "--out", "failed.mcap", "--quiet")
     assert r.returncode == 1 and "diverged" in r.stderr, r.stderr
-    r = castsim(d, "export-foxglove", "ok.mcap", "fox.mcap")
+    r = castsim(d, "export-foxglove", "ok.mcap", "-o", "fox.mcap")
     assert r.returncode == 0, r.stderr
     return d
 
@@ -71,7 +71,7 @@ def test_foxglove_export_is_named_as_such(made):
     assert r.returncode == 0 and "kind:      Foxglove export" in r.stdout
     assert "Traceback" not in r.stderr
     for argv in (["plot", "fox.mcap", "-o", "fox.png"], ["compare", "ok.mcap", "fox.mcap", "-o", "c.png"],
-                 ["export-foxglove", "fox.mcap", "fox2.mcap"]):
+                 ["export-foxglove", "fox.mcap", "-o", "fox2.mcap"]):
         r = castsim(made, *argv)
         assert r.returncode == 1, (argv, r.stdout, r.stderr)
         assert "fox.mcap is a Foxglove export" in r.stderr and "Traceback" not in r.stderr
@@ -119,7 +119,7 @@ def test_cut_short_and_empty_recordings(made, tmp_path):
         assert not (tmp_path / "x.png").exists() and not (tmp_path / "x.mcap").exists()
     # what recover writes from the cut file is usable again
     fixed = tmp_path / "fixed.mcap"
-    assert run_main(["recover", str(cut), str(fixed)])[0] == 0
+    assert run_main(["recover", str(cut), "-o", str(fixed)])[0] == 0
     assert run_main(["plot", str(fixed), "-o", str(tmp_path / "fixed.png")])[0] == 0
 
 

@@ -69,7 +69,7 @@ def test_sigkilled_recording_is_recovered_to_a_finalized_prefix(tmp_path, capsys
     with open(killed, "rb") as f:  # the killed file really is unfinalized: no footer to read
         with pytest.raises(McapError):
             make_reader(f).get_summary()
-    assert main(["recover", str(killed), str(out)]) == 0
+    assert main(["recover", str(killed), "-o", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "recovered 150 messages" in printed
 
@@ -182,17 +182,17 @@ def test_nothing_to_recover_and_usage_errors(tmp_path, capsys):
     head = tmp_path / "head.mcap"
     head.write_bytes(full.read_bytes()[: first.chunk_start_offset + 50])
     out = tmp_path / "out.mcap"
-    assert main(["recover", str(head), str(out)]) == 1
+    assert main(["recover", str(head), "-o", str(out)]) == 1
     assert "no complete message" in capsys.readouterr().err and not out.exists()
     with pytest.raises(NothingRecoveredError):
         recover(head, out)
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"definitely not an mcap file")
-    assert main(["recover", str(junk), str(out)]) == 1
+    assert main(["recover", str(junk), "-o", str(out)]) == 1
     assert "not an MCAP" in capsys.readouterr().err
-    assert main(["recover", str(tmp_path / "none.mcap"), str(out)]) == 2  # a missing input: usage error
-    assert main(["recover", str(full), str(full)]) == 2  # would overwrite the input
-    for argv in (["recover"], ["recover", str(full)], ["recover", str(full), str(out), "--compression", "xz"]):
+    assert main(["recover", str(tmp_path / "none.mcap"), "-o", str(out)]) == 2  # a missing input: usage error
+    assert main(["recover", str(full), "-o", str(full)]) == 2  # would overwrite the input
+    for argv in (["recover"], ["recover", str(full)], ["recover", str(full), "-o", str(out), "--compression", "xz"]):
         with pytest.raises(SystemExit) as exc:
             main(argv)
         assert exc.value.code == 2

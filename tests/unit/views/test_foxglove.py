@@ -141,7 +141,7 @@ def test_every_n_decimates_the_scene_and_run_selects_one_run(tmp_path):
     sent = record(src, runs=("a", "b"), windows=95, shape_every=5, iterations=1)
     n_times = len(committed(sent["b"], "rod/shape"))
     assert n_times == 19
-    assert main(["export-foxglove", str(src), str(dst), "--every", "4", "--run", "b"]) == 0
+    assert main(["export-foxglove", str(src), "-o", str(dst), "--every", "4", "--run", "b"]) == 0
     msgs, _, meta = read_back(dst)
     scenes = [(m, d) for _, c, m, d in msgs if c.topic == SCENE_TOPIC]
     assert len(scenes) == math.ceil(n_times / 4) == 5
@@ -188,12 +188,12 @@ def test_cli_errors(tmp_path, capsys):
     record(src, windows=5, shape_every=0)
     with pytest.raises(SystemExit) as exc:
         main(["export-foxglove", str(src)])
-    assert exc.value.code == 2
+    assert exc.value.code == 2 and "the output is missing" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exc:
-        main(["export-foxglove", str(src), str(tmp_path / "o.mcap"), "--every", "0"])
+        main(["export-foxglove", str(src), "-o", str(tmp_path / "o.mcap"), "--every", "0"])
     assert exc.value.code == 2
     assert "--every" in capsys.readouterr().err
-    assert main(["export-foxglove", str(tmp_path / "none.mcap"), str(tmp_path / "o.mcap")]) == 2
+    assert main(["export-foxglove", str(tmp_path / "none.mcap"), "-o", str(tmp_path / "o.mcap")]) == 2
     assert "no such file" in capsys.readouterr().err
     assert not (tmp_path / "o.mcap").exists()
     with pytest.raises(ExportError, match="every"):

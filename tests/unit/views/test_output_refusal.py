@@ -38,8 +38,8 @@ def files(tmp_path):
 def commands(a, b, cut, out):
     """Each command with ``out`` as its output (``out`` first, then the flag form)."""
     return {
-        "export-foxglove": ["export-foxglove", str(a), str(out)],
-        "recover": ["recover", str(cut), str(out)],
+        "export-foxglove": ["export-foxglove", str(a), "-o", str(out)],
+        "recover": ["recover", str(cut), "-o", str(out)],
         "plot": ["plot", str(a), "-o", str(out)],
         "compare": ["compare", str(a), str(b), "-o", str(out)],
     }

@@ -151,8 +151,8 @@ def test_compare_writes_a_picture_only_when_asked(tmp_path, capsys, monkeypatch)
 
 
 @pytest.mark.parametrize("argv", [["inspect", "{m}"], ["plot", "{m}"], ["compare", "{ok}", "{m}"],
-                                  ["export-foxglove", "{m}", "{d}/o.mcap"], ["recover", "{m}", "{d}/o.mcap"],
-                                  ["animate", "{m}"], ["export-csv", "{m}", "{d}/csv"]])
+                                  ["export-foxglove", "{m}", "-o", "{d}/o.mcap"], ["recover", "{m}", "-o", "{d}/o.mcap"],
+                                  ["animate", "{m}"], ["export-csv", "{m}", "-o", "{d}/csv"]])
 def test_a_missing_input_file_is_a_usage_error(tmp_path, capsys, argv):
     ok = tmp_path / "ok.mcap"
     record(ok, windows=20, shape_every=10)
