@@ -143,10 +143,18 @@ class Drive(Struct, **_TABLE):
                        lo_open=True) = 100_000.0
 
 
+GROUND = -1.4
+"""m: the default ground, 1.4 m below the butt: a standing caster's hand at about shoulder height
+(50th-percentile adult shoulder height ≈ 1.3–1.45 m, Pheasant & Haslegrave, *Bodyspace*)."""
+
+
 class Environment(Struct, **_TABLE):
     """[environment]: the world."""
 
     gravity: real(0.0, 100.0, "m/s²", "gravitational acceleration, along −y") = 9.81
+    # castsim animate / view draw the ground here; nothing touches it (no contact is modelled)
+    ground: real(-100.0, 0.0, "m", "y of the ground (the butt pivot starts at y = 0): drawn by the views, "
+                                   "no contact modelled") = GROUND
 
 
 class Section(Struct, **_TABLE):

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from castsim.outputs import OutputRefused, check_output
-from castsim.services.argtypes import add_output, outputs
+from castsim.services.argtypes import add_output, float_in, outputs
 from castsim.services.argtypes import positive_int as _positive_int
 
 from castsim.recorder.bounds import printable
@@ -352,7 +352,7 @@ def animate_handler(args: argparse.Namespace) -> int:
         from .plots import run_title
 
         path, n = animate(rec, out, fps=args.fps, every=args.every, dpi=args.dpi, title=run_title(rec),
-                          progress=progress)
+                          progress=progress, follow=args.follow, zoom=args.zoom)
     except (RecorderError, AnimateError) as exc:
         say(f"castsim animate: error: {exc}", file=sys.stderr)
         return 1
@@ -517,7 +517,8 @@ def _add_animate(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "animate", help="animate a recorded cast to GIF or MP4 (rod, line, time stamp, fly trail)",
         description="Animate a recording: the rod and line of each recorded shape snapshot at equal "
-                    "aspect in fixed axes, the sim time, the fly's trail. MP4 needs ffmpeg on PATH; "
+                    "aspect, the sim time, the fly's trail and the ground (environment.ground of the recorded "
+                    "scenario), in fixed axes or following the loop (--follow loop), magnified by --zoom. MP4 needs ffmpeg on PATH; "
                     "GIF is written with Pillow (a matplotlib dependency). Frames: one per line "
                     "snapshot, every Nth with --every.")
     p.add_argument("file", metavar="FILE.mcap")
@@ -528,6 +529,12 @@ def _add_animate(subparsers: Any) -> None:
                    help="use every Nth recorded snapshot as a frame (default 1: all)")
     p.add_argument("--dpi", type=_dpi, default=80, help="resolution, dots per inch of a 10-inch-wide frame "
                                                         "(default 80: 800 px wide)")
+    p.add_argument("--follow", choices=("none", "loop"), default="none",
+                   help="none (default): fixed axes over the whole cast, the ground in view; loop: axes that "
+                        "follow the line's front each frame (the nodes within 2 m behind it, as castsim view's "
+                        "loop panel)")
+    p.add_argument("--zoom", type=float_in(0.0, 100.0, "times"), default=1.0, metavar="Z",
+                   help="magnify the view Z times about its centre (default 1; in (0, 100]: below 1 zooms out)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress line")
     _add_force(p)
     p.set_defaults(func=guarded("animate", animate_handler))

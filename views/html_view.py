@@ -30,6 +30,9 @@ import numpy as np
 from castsim.errors import SetupError
 from castsim.recorder.reader import Recording
 
+from .framing import FOLLOW_BEHIND, follow_box
+from .framing import bounds as _bounds
+
 __all__ = ["FPS", "MAX_FRAMES", "FOLLOW_BEHIND", "MeasuredPoint", "CastData", "cast_data", "cast1_points",
            "frame_times", "build_figure", "write_html", "require_plotly"]
 
@@ -37,12 +40,6 @@ FPS = 30.0
 """Default frames per simulated second (a 1 s cast: 30 frames)."""
 MAX_FRAMES = 3000
 """Most frames one page holds (bounds its size; refused beyond, naming --fps)."""
-FOLLOW_BEHIND = 2.0
-"""m: the follow view shows the line nodes less than this behind the line's front."""
-FOLLOW_MIN_SIDE = 1.0
-"""m: smallest side of the follow view's box (a straight line's front is one node)."""
-
-
 def require_plotly() -> Any:
     """The plotly package; `SetupError` naming the extra when it is not installed."""
     try:
@@ -216,28 +213,6 @@ def _xy(pos: np.ndarray, ts: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarr
         return np.zeros(0), np.zeros(0)
     p = pos[_index_at(ts, t)]
     return p[:, 0], p[:, 1]
-
-
-def _bounds(points: list[np.ndarray], pad: float, min_side: float | None = None) -> tuple[list[float], list[float]]:
-    """x and y ranges around ``points`` (each (k, 2)), each padded by ``pad`` of the larger
-    side; a square of at least ``min_side`` m when that is given."""
-    allp = np.concatenate([p.reshape(-1, 2) for p in points if p.size]) if any(p.size for p in points) else np.zeros((1, 2))
-    allp = allp[np.isfinite(allp).all(axis=1)]
-    if not len(allp):
-        allp = np.zeros((1, 2))
-    lo, hi = allp.min(axis=0), allp.max(axis=0)
-    side = max(float((hi - lo).max()), min_side or 0.0, 1e-3)
-    mid = (lo + hi) / 2
-    half = np.full(2, side / 2) if min_side is not None else (hi - lo) / 2
-    half = half + pad * side
-    return [float(mid[0] - half[0]), float(mid[0] + half[0])], [float(mid[1] - half[1]), float(mid[1] + half[1])]
-
-
-def follow_box(lines: list[np.ndarray]) -> tuple[list[float], list[float]]:
-    """The follow view's ranges for one frame: the nodes of each line (n, 2) within
-    `FOLLOW_BEHIND` m behind its forward-most node, a square of at least `FOLLOW_MIN_SIDE` m."""
-    near = [p[p[:, 0] >= p[:, 0].max() - FOLLOW_BEHIND] for p in lines if len(p)]
-    return _bounds(near, 0.08, FOLLOW_MIN_SIDE)
 
 
 def _colour(i: int) -> str:
