@@ -5,15 +5,18 @@
 - `wait_exited(pid, timeout)`: `exited` within ``timeout`` s.
 - `wait_for_bytes(p, path, more_than, timeout)`: a started command's output file past a
   size (its work under way: a fixed sleep would be a speed), the command still running.
+- `reaped(p)`: a context in which a started command runs; killed and waited for at its end
+  if it is still running then (a failed assertion leaves no process behind).
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import time
 from pathlib import Path
 
-__all__ = ["exited", "wait_exited", "wait_for_bytes"]
+__all__ = ["exited", "wait_exited", "wait_for_bytes", "reaped"]
 
 
 def exited(pid: int) -> bool:
@@ -53,3 +56,14 @@ def wait_for_bytes(p: subprocess.Popen, path: Path, more_than: int, timeout: flo
             raise AssertionError(f"{p.args[:4]} ended early ({p.returncode}): {str(err)[-2000:]}")
         assert time.monotonic() < deadline, f"{path} did not pass {more_than} bytes in {timeout:g} s"
         time.sleep(poll)
+
+
+@contextlib.contextmanager
+def reaped(p: subprocess.Popen):
+    """Run the block; then SIGKILL ``p`` and wait for it if it is still running."""
+    try:
+        yield p
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()

@@ -496,14 +496,7 @@ def _add_export_foxglove(subparsers: Any) -> None:
     p.set_defaults(func=guarded("export-foxglove", export_foxglove_handler))
 
 
-def _fps(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and 0 < v <= 120):
-        raise argparse.ArgumentTypeError(f"{text} must be in (0, 120] frames/s")
-    return v
+_fps = float_in(0.0, 120.0, "frames/s")
 
 
 def _dpi(text: str) -> int:

@@ -11,7 +11,7 @@ import sys
 import pytest
 
 from castsim.recorder.reader import Recording
-from proc_helpers import wait_for_bytes
+from proc_helpers import reaped, wait_for_bytes
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -23,14 +23,10 @@ def test_sigterm_to_an_in_process_run_finalizes_its_recording(tmp_path, after_by
     p = subprocess.Popen([sys.executable, "-m", "castsim", "run", "rigid", "--in-process", "--duration", "60",
                           "--quiet", "-o", str(out)], cwd=tmp_path, env=env,
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    try:
+    with reaped(p):
         wait_for_bytes(p, out, after_bytes, 120)
         p.send_signal(signal.SIGTERM)
         _, err = p.communicate(timeout=60)
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
     assert p.returncode != 0, err  # stopped, not completed
     rec = Recording.open(out)
     assert rec.finalized, (rec.recovery, err[-2000:])

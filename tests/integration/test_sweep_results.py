@@ -30,7 +30,7 @@ import pytest
 from castsim.recorder.reader import Recording
 from castsim.services.analysis.metrics import METRICS, recording_metrics
 from castsim.services.sweep.table import columns, read_csv
-from proc_helpers import exited, wait_for_bytes
+from proc_helpers import exited, reaped, wait_for_bytes
 from run_sockets import descendants
 
 PY = [sys.executable, "-m", "castsim"]
@@ -243,7 +243,7 @@ def test_ctrl_c_stops_a_sweep_its_casts_and_its_cluster(engine, tmp_path):
     p = subprocess.Popen(PY + ["sweep", "rigid", "--set", "line.length=8,10", "--duration", "60", "--engine", engine,
                                "--parallel", "1", "--run-prefix", prefix, "-o", "ci"],
                          cwd=tmp_path, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
+    with reaped(p):
         deadline = time.monotonic() + 90
         running = []
         while time.monotonic() < deadline and not running:
@@ -257,10 +257,6 @@ def test_ctrl_c_stops_a_sweep_its_casts_and_its_cluster(engine, tmp_path):
         family = descendants(p.pid)
         p.send_signal(signal.SIGINT)
         out, err = p.communicate(timeout=60)
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
     assert p.returncode == 130, err
     assert "interrupted" in err and "--resume" in err
     deadline = time.monotonic() + 10
