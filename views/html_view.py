@@ -3,7 +3,8 @@
 The page holds plotly.js itself (no CDN: it opens with the network off) and:
 
 - the cast: rod and line of every recording on one time slider (Plotly frames, play/pause),
-  at equal aspect in fixed axes, one colour per recording, labelled by file (and scenario);
+  at equal aspect in fixed axes, one colour per recording, labelled by file (and scenario),
+  with the ground (``environment.ground`` of each recorded scenario) as a line in both cast panels;
 - following the loop: the same frames in axes that follow the line's front, the box around
   the nodes less than `FOLLOW_BEHIND` m behind each line's forward-most node;
 - speeds against time: the rod tip's (every rod sub-step sample) and the fly's (the line's
@@ -29,9 +30,11 @@ import numpy as np
 
 from castsim.errors import SetupError
 from castsim.recorder.reader import Recording
+from castsim.services.scenario_model import GROUND
 
-from .framing import FOLLOW_BEHIND, follow_box
+from .framing import FOLLOW_BEHIND, follow_box, recorded_ground
 from .framing import bounds as _bounds
+from .scenario_diff import parse_scenario
 
 __all__ = ["FPS", "MAX_FRAMES", "FOLLOW_BEHIND", "MeasuredPoint", "CastData", "cast_data", "cast1_points",
            "frame_times", "build_figure", "write_html", "require_plotly"]
@@ -78,6 +81,7 @@ class CastData:
     status: str
     convergence: str
     measured: list[MeasuredPoint] = field(default_factory=list)
+    ground: float = GROUND   # m: environment.ground of the recorded scenario (`framing.recorded_ground`)
 
 
 def _empty_shapes() -> tuple[np.ndarray, np.ndarray]:
@@ -186,7 +190,7 @@ def cast_data(rec: Recording, label: str,
     return CastData(label=page_text(label), line_t=line_t, line_pos=line_pos, rod_t=rod_t, rod_pos=rod_pos,
                     tip_t=tip_t, tip_speed=tip_speed, fly_t=fly_t, fly_speed=fly_speed, values=values,
                     status=page_text(run_status(rec, values)), convergence=page_text(convergence_note(rec)),
-                    measured=list(measured(rec)))
+                    measured=list(measured(rec)), ground=recorded_ground(parse_scenario(rec.scenario_toml)))
 
 
 def frame_times(casts: Sequence[CastData], fps: float) -> np.ndarray:
@@ -284,7 +288,11 @@ def build_figure(casts: Sequence[CastData], fps: float = FPS):
     header, columns = metrics_table(casts)
     fig.add_trace(go.Table(header=dict(values=header, align="left"), cells=dict(values=columns, align="left"),
                            columnwidth=[2] + [3] * len(casts)), row=3, col=1)
-    xr, yr = _bounds([c.line_pos for c in casts] + [c.rod_pos for c in casts], 0.03)
+    grounds = sorted({c.ground for c in casts})
+    for g, panel in ((g, panel) for g in grounds for panel in (1, 2)):  # both cast panels; the fixed one holds it
+        fig.add_hline(y=g, line=dict(color="olivedrab", width=1.5), row=1, col=panel, name="ground")
+    xr, yr = _bounds([c.line_pos for c in casts] + [c.rod_pos for c in casts]
+                     + [np.array([[0.0, g] for g in grounds])], 0.03)
     fig.update_xaxes(range=xr, row=1, col=1, title_text="x (m, forward)")
     fig.update_yaxes(range=yr, row=1, col=1, scaleanchor="x", scaleratio=1, title_text="y (m, up)")
     fig.update_yaxes(scaleanchor="x2", scaleratio=1, row=1, col=2)

@@ -83,6 +83,12 @@ def test_frames_follow_the_fps_and_show_each_recorded_shape(casts):
         for d in shown:
             np.testing.assert_array_equal(np.asarray(d.x), want[:, 0])
             np.testing.assert_array_equal(np.asarray(d.y), want[:, 1])
+    # the ground (no environment.ground recorded: the default) in both cast panels, in the fixed view
+    from castsim.services.scenario_model import GROUND
+
+    ground = [s for s in fig.layout.shapes if s.name == "ground"]
+    assert {(s.xref, s.y0, s.y1) for s in ground} == {("x domain", GROUND, GROUND), ("x2 domain", GROUND, GROUND)}
+    assert fig.layout.yaxis.range[0] < GROUND
     # the follow view holds each line's front, and moves with it
     ranges = [(f.layout.xaxis2.range, f.layout.yaxis2.range) for f in fig.frames]
     assert ranges[0] != ranges[-1]
