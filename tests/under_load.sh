@@ -15,7 +15,7 @@ done
 trap 'kill "${pids[@]}" 2>/dev/null; wait "${pids[@]}" 2>/dev/null' EXIT
 echo "under_load: $n CPU burner(s), OPENBLAS_NUM_THREADS=${OPENBLAS_NUM_THREADS:-unset}" >&2
 start=$(date +%s)
-python -m pytest -q "$@"
+python -m pytest -q -n 2 --dist loadfile "$@"
 rc=$?
 echo "under_load: pytest exit $rc after $(( $(date +%s) - start )) s" >&2
 exit $rc
