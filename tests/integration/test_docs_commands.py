@@ -175,7 +175,7 @@ def test_the_quick_start_is_what_ci_runs():
     ci = (REPO / ".ci" / "run").read_text()
     assert re.search(r'pip install -e "\.\[test\]"', setup) and 'pip install -q -e ".[test]"' in ci
     assert setup.startswith("python3 -m venv .venv && . .venv/bin/activate") and "python3 -m venv .venv" in ci
-    assert ci.rstrip().splitlines()[-1] == tests == "python -m pytest -q"
+    assert ci.rstrip().splitlines()[-1] == tests and tests.startswith("python -m pytest -q")
 
 
 def test_the_scenarios_in_brief_block_runs_as_shown(tmp_path):

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from castsim.recorder.reader import Recording
+from proc_helpers import wait_exited
 
 pytestmark = pytest.mark.timeout(300)
 plotly = pytest.importorskip("plotly", reason="castsim view needs plotly (pip install 'castsim[view]')")
@@ -82,6 +83,12 @@ def test_frames_follow_the_fps_and_show_each_recorded_shape(casts):
         for d in shown:
             np.testing.assert_array_equal(np.asarray(d.x), want[:, 0])
             np.testing.assert_array_equal(np.asarray(d.y), want[:, 1])
+    # the ground (no environment.ground recorded: the default) in both cast panels, in the fixed view
+    from castsim.services.scenario_model import GROUND
+
+    ground = [s for s in fig.layout.shapes if s.name == "ground"]
+    assert {(s.xref, s.y0, s.y1) for s in ground} == {("x domain", GROUND, GROUND), ("x2 domain", GROUND, GROUND)}
+    assert fig.layout.yaxis.range[0] < GROUND
     # the follow view holds each line's front, and moves with it
     ranges = [(f.layout.xaxis2.range, f.layout.yaxis2.range) for f in fig.frames]
     assert ranges[0] != ranges[-1]
@@ -201,15 +208,8 @@ def _wait_for_the_browser_install(limit: float = 600.0) -> None:
     """`.ci/run` installs Chromium in the background while the tests run and names its
     process in CASTSIM_BROWSER_INSTALL_PID: wait for it (at most ``limit`` s)."""
     pid = os.environ.get("CASTSIM_BROWSER_INSTALL_PID", "")
-    deadline = time.monotonic() + limit
-    while pid.isdigit() and time.monotonic() < deadline:
-        try:
-            with open(f"/proc/{pid}/stat", encoding="ascii") as f:
-                if f.read().rsplit(")", 1)[1].split()[0] == "Z":  # ended, not yet reaped
-                    return
-        except (FileNotFoundError, IndexError):
-            return
-        time.sleep(0.5)
+    if pid.isdigit():
+        wait_exited(int(pid), limit, poll=0.5)
 
 
 def _browser(profile: Path):
