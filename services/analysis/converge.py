@@ -302,6 +302,18 @@ def shape_every(scenario, levels: int = 1, check_times: Sequence[float] = CHECK_
     return next((k for k in range(least, scenario.n_windows + 1) if all(m % k == 0 for m in marks)), least)
 
 
+def default_levels(scenario) -> tuple[int, str | None]:
+    """The levels `castsim converge` runs when not told: 3, or 2 and the reason when the h/4
+    cast would pass a scenario bound (a 960-element line's 3840 > line.n_elements' 2000)."""
+    from castsim.errors import ScenarioError
+
+    try:
+        refinement(scenario, 2)
+    except ScenarioError as exc:
+        return 2, f"two levels (h, h/2): at h/4 {exc.key} {exc.reason}"
+    return 3, None
+
+
 def check_convergence(scenario, *, out_dir: Path | None = None, force: bool = False, levels: int = 2,
                       one_at_a_time: bool = False, check_times: Sequence[float] = CHECK_TIMES,
                       metric_tol: float = METRIC_TOL, shape_tol: float = SHAPE_TOL,
@@ -419,11 +431,11 @@ RESOLUTION_KEYS = ("line.n_elements", "line.dt", "line.integrator", "line.EI", "
                    "line.leader_EI", "line.fly_mass", "rod.model", "rod.n_elements", "rod.dt", "rod.integrator",
                    "coupling.window", "coupling.scheme")
 #: The shipped scenarios and coupling schemes whose convergence is checked (README, "Convergence").
-CHECKED = (("flexible", "one-way"), ("flexible", "implicit"), ("rigid", "one-way"), ("cast1", "implicit"),
-           ("flexible-physical", "one-way"))
+CHECKED = (("flexible", "one-way"), ("flexible-regularised", "one-way"), ("flexible-regularised", "implicit"),
+           ("rigid", "one-way"), ("cast1", "implicit"))
 #: How a checked scenario was checked, beyond `castsim converge NAME` (h/4 of a 960-element
-#: line would pass the 2000-element bound of line.n_elements).
-CHECK_ARGS = {"flexible-physical": " --levels 2"}
+#: line would pass the 2000-element bound of line.n_elements: two levels).
+CHECK_ARGS = {"flexible": " --levels 2"}
 
 
 def _resolution(sc) -> dict[str, Any]:

@@ -188,7 +188,7 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=_grouped_commands(),
         description="Co-simulation of a fly cast: FE rod + fly line (a chain of cylinders with\n"
                     "drag, bending stiffness, leader and fly) over Eclipse Zenoh, recorded to MCAP.\n"
-                    "`castsim run` runs the paper's flexible cast with the converged line;\n"
+                    "`castsim run` runs the paper's flexible cast with the converged, physically damped line;\n"
                     "`castsim COMMAND --help` tells more of each command.")
     parser.add_argument("--version", action=_VersionAction)
     # the commands are listed by group in the epilog (argparse lists subcommands in one list)

@@ -32,8 +32,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=float, default=10.0, metavar="S",
                    help="seconds to wait for the token, each reply and each exit (default 10)")
     p.add_argument("--scenario", default=None, metavar="NAME|FILE",
-                   help="scenario whose section configures the service (default: flexible; "
-                        "use rigid for a rigid rod)")
+                   help="scenario whose section configures the service (default: flexible-regularised, "
+                        "the default cast with a 120-element line; use rigid for a rigid rod)")
     p.add_argument("--windows", type=int, default=20, metavar="N",
                    help="coupling windows stepped in the step check (default 20)")
     p.add_argument("--env-only", action="store_true",

@@ -5,7 +5,8 @@
         [--json] [--quiet]
 
 Runs the scenario at h, h/2 and h/4 (line and FE-rod elements × 2, their time steps ÷ 2
-per level; ``--levels 2``: h and h/2 only) in this process, records each (to ``--out-dir``
+per level; ``--levels 2``: h and h/2 only, also the default where the h/4 cast would pass a
+scenario bound, as the default scenario's 960 line elements do) in this process, records each (to ``--out-dir``
 as base.mcap, refined.mcap, refined2.mcap, else to a temporary folder that is removed),
 with line snapshots every 1 ms, and prints per metric the values, the relative changes,
 the observed order p = log2(|m1 − m2| / |m2 − m3|) and — only in the asymptotic range,
@@ -45,9 +46,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    metavar="KEY=VALUE", help="any dotted scenario key, applied to every cast (repeatable)")
     p.add_argument("--duration", type=_positive_float, default=None, metavar="S",
                    help="simulated time in s (run.duration), for a quicker, partial check")
-    p.add_argument("--levels", type=int, choices=(2, 3), default=3,
+    p.add_argument("--levels", type=int, choices=(2, 3), default=None,
                    help="resolutions: 3 = h, h/2, h/4 with the observed order and the Richardson error "
-                        "(default), 2 = h and h/2 only (skips the h/4 cast, the dearest)")
+                        "(default, or 2 when the h/4 cast would pass a scenario bound, as the default "
+                        "flexible's 960 line elements do), 2 = h and h/2 only (skips the h/4 cast, the dearest)")
     p.add_argument("--one-at-a-time", action="store_true",
                    help="also refine the rod's elements, the line's elements and the time steps alone, "
                         "and say which moves each metric most")
@@ -78,9 +80,12 @@ def main(args: argparse.Namespace) -> int:
             over["run.duration"] = args.duration
         scenario = load_scenario(args.scenario).with_overrides(over)
         progress = None if args.quiet else (lambda text: print(f"castsim converge: {text}", file=sys.stderr, flush=True))
+        levels, why = (args.levels, None) if args.levels else cv.default_levels(scenario)
+        if why and progress:
+            progress(why)
         rep = cv.check_convergence(
             scenario, out_dir=Path(args.out_dir) if args.out_dir else None, force=args.force,
-            levels=args.levels, one_at_a_time=args.one_at_a_time,
+            levels=levels, one_at_a_time=args.one_at_a_time,
             check_times=tuple(args.times) if args.times else cv.CHECK_TIMES,
             metric_tol=cv.METRIC_TOL if args.metric_tol is None else args.metric_tol,
             shape_tol=cv.SHAPE_TOL if args.shape_tol is None else args.shape_tol, on_progress=progress)
@@ -96,6 +101,8 @@ def main(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print_failure("converge", "interrupted", as_json=args.json)
         return 130
+    if why:
+        rep.notes.append(why)
     if args.json:
         print(json.dumps(json_safe({"ok": True, **rep.to_dict()})), flush=True)
     else:

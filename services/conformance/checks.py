@@ -494,7 +494,7 @@ def _load_scenario(scenario, role: str):
     from castsim.services.scenario import load_scenario
 
     if scenario is None:
-        return load_scenario("flexible")
+        return load_scenario("flexible-regularised")   # the protocol, not the physics: 120 line elements
     if isinstance(scenario, (str, os.PathLike)):
         return load_scenario(scenario)
     return scenario
@@ -505,8 +505,9 @@ def run_conformance(role: str, command: str | Sequence[str], *, run: str = "conf
                     env_only: bool = False, endpoint: str | None = None,
                     on_result: Callable[[CheckResult], None] | None = None) -> ConformanceReport:
     """Run the suite against ``command`` in role "rod" | "line". ``scenario``: a shipped name,
-    a TOML path or a `castsim.services.scenario.Scenario` (default "flexible"; a rigid-rod service
-    needs "rigid"). ``timeout`` (s): for the token, each reply and each exit. ``endpoint``:
+    a TOML path or a `castsim.services.scenario.Scenario` (default "flexible-regularised":
+    the default cast's sections with a 120-element line, which a plug-in's simple solver can step;
+    a rigid-rod service needs "rigid"). ``timeout`` (s): for the token, each reply and each exit. ``endpoint``:
     the private network's listen endpoint (default: a free loopback port). ``on_result``
     gets each check as it completes. Raises ConformanceError on bad arguments only."""
     from castsim.protocol.session import ZenohSettings, free_tcp_port, open_session

@@ -5,8 +5,10 @@
 a name whose `Range.fixed` is the value the model always uses. `value` reads an input from a
 validated scenario as a number in the range's unit (``rod.braking = "critical"`` is ζ = 1).
 `Range.scale` says how a sampler (``scipy.stats.qmc``) spreads draws: uniform in the value
-or in its logarithm. A shipped value chosen for numerics, outside the physical range, is a
-*regulariser* (`Range.regulariser`). docs/README-solvers.md, "Unmeasured inputs", has the table.
+or in its logarithm. An input with `Range.regulariser` has a shipped option whose value was
+chosen for numerics, outside the physical range (`flexible-regularised`); a value outside is
+shown as a *regulariser*, and ensembles do not sample it by default (the soft end of its range
+is not converged at the shipped resolutions). docs/README-solvers.md, "Unmeasured inputs", has the table.
 """
 from __future__ import annotations
 
@@ -24,7 +26,7 @@ class Range(NamedTuple):
     unit: str
     source: str
     scale: Literal["linear", "log"] = "linear"
-    regulariser: bool = False    # the shipped value is chosen for numerics and lies outside [lo, hi]
+    regulariser: bool = False    # a shipped option's value is chosen for numerics, outside [lo, hi]
     fixed: float | None = None   # not a scenario key: the value the model uses
     quantity: str = ""           # what the range measures when it is not the key's value itself
 
@@ -59,9 +61,9 @@ RANGES: dict[str, Range] = {
             "yarn line) at the 0.9 mm tip (1.6e-5; a limp PVC coat less), hi E = 2 GPa (a "
             "polyester-core-dominated section) at the 1.3 mm belly (2.8e-4; measured-cast.md's "
             "diameters). The peer flycastsim's 0.02-0.06 would need E ≈ 4e11 Pa (unit in doubt). "
-            "The shipped 1e-3 is a regulariser: the least belly EI whose line converges at 120 "
-            "elements; 1e-4 still kinks there (line-literature.md; flexible-physical ships 1e-4 "
-            "at 960 elements)")),
+            "The default flexible ships 1e-4 (E ≈ 1.7 GPa at the 1.04 mm belly), converged at 960 "
+            "elements; flexible-regularised's 1e-3 is a regulariser: the least belly EI whose line "
+            "converges at 120 elements; 1e-4 still kinks there (line-literature.md)")),
     "line.leader_EI": Range(
         _leader_ei(2e9), _leader_ei(4e9), "N·m²", source=(
             "E π d⁴/64 at the shipped leader_diameter 0.35 mm with nylon monofilament E = 2-4 GPa "
@@ -71,8 +73,8 @@ RANGES: dict[str, Range] = {
             "η = tan δ / ω: typical loss factors tan δ 0.1-0.5 of plasticised PVC/polyurethane "
             "(line) and 0.02-0.1 of nylon 6,6 (leader; Sepe, Dynamic Mechanical Analysis for Plastics "
             "Engineering, 1998) at the loop's bending rates 20-300 1/s (issue 21: viscous 1.4-4× "
-            "elastic at 50 ms); one key for line and leader. The shipped 50 ms is a regulariser "
-            "(flexible-physical ships 5 ms)")),
+            "elastic at 50 ms); one key for line and leader. The default flexible ships 5 ms "
+            "(tan δ 0.25 at 50 1/s); flexible-regularised's 50 ms is a regulariser")),
     "line.Cs": Range(
         0.0025, 0.02, "", source=(
             "skin friction on the wetted area (F = Cs ρ π r L v²): the paper's 0.005 (errata.md); "

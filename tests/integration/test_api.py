@@ -16,7 +16,7 @@ from castsim.errors import ScenarioError
 from castsim.recorder.reader import Recording
 from castsim.services.analysis.metrics import METRICS, recording_metrics
 
-DURATION = 0.7  # s: past the flexible cast's turn-over (0.61 s)
+DURATION = 0.7  # s: past flexible-regularised's turn-over (0.61 s)
 
 
 def _same(a, b) -> None:
@@ -34,7 +34,7 @@ def cast(tmp_path_factory):
     mp.setenv("TMPDIR", str(folder))
     mp.setattr("tempfile.tempdir", None)
     try:
-        c = castsim.run("flexible", duration=DURATION)
+        c = castsim.run("flexible-regularised", duration=DURATION)   # the API, not the line's damping
         left = sorted(p.name for p in folder.iterdir())
     finally:
         mp.undo()
@@ -304,4 +304,4 @@ def test_plots_and_animations_mark_a_cast_not_converged_or_cut_short(cast):
     title = short.plot().get_suptitle()
     assert all(m in title for m in marks)
     assert animation_title(short.recording).splitlines() == ["rigid-paper", *marks]
-    assert animation_title(c.recording) == "flexible"
+    assert animation_title(c.recording) == "flexible-regularised"

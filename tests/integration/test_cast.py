@@ -44,6 +44,10 @@ from castsim.services.rigid_rod.kinematics import RigidRod
 from castsim.services.rod_fe.solver import Beam, GeneralizedAlpha, Newmark, RodDynamics, TubeSection
 from castsim.services.scenario import load_scenario
 
+# The flexible casts here test coupling and transport, not the line's damping: the default's rod
+# and stroke with the regularised 120-element line, a tenth of the default's cost.
+R = "flexible-regularised"
+
 def run_json(castsim, *args, timeout=180.0) -> dict:
     rc, out, err = castsim.run(*args, "--json", "--quiet", timeout=timeout)
     lines = [ln for ln in out.splitlines() if ln.strip()]
@@ -122,13 +126,14 @@ def test_rigid_one_way_zenoh_equals_in_process_and_the_closed_form(castsim, tmp_
 
 
 def test_fe_one_way_recording_equals_the_rod_solver(castsim, tmp_path):
-    # default scenario: flexible. 0.2 s: through the stroke's peak (t2 = 0.149 s), so the
-    # line has taken ~11 J and the energy balance is a real test
-    doc = _ok(run_json(castsim, "run", "--duration", "0.2", "--out", "fe.mcap"))
-    assert (doc["scenario"], doc["rod"], doc["scheme"], doc["windows"]) == ("flexible", "fe", "one-way", 200)
+    # flexible-regularised: the default's rod and stroke with the 120-element line (a tenth of the
+    # default's cost; the point is the rod and the books, not the line's damping). 0.2 s: through
+    # the stroke's peak (t2 = 0.149 s), so the line has taken ~11 J and the energy balance is a real test
+    doc = _ok(run_json(castsim, "run", "flexible-regularised", "--duration", "0.2", "--out", "fe.mcap"))
+    assert (doc["scenario"], doc["rod"], doc["scheme"], doc["windows"]) == ("flexible-regularised", "fe", "one-way", 200)
     rec = Recording.open(tmp_path / "fe.mcap")
     s = _samples(rec)
-    sc = load_scenario()
+    sc = load_scenario("flexible-regularised")
     assert sc.rod["integrator"] == "generalized-alpha"  # the accuracy-matched default rod step
     n_sub = round(sc.coupling.window / sc.rod["dt"])
     assert n_sub == 3 and s["t"].shape == (200, n_sub + 1)  # rod sub-steps per 1 ms window, both ends
@@ -148,7 +153,7 @@ def test_fe_one_way_recording_equals_the_rod_solver(castsim, tmp_path):
     assert abs(line_books) < 1e-2 * doc["line_work_tip"], doc
     assert doc["interface_work"] > 5.0 and abs(doc["energy_balance_rel"]) < 0.015, doc
     rod_shapes = rec.shapes("rod")
-    assert len(rod_shapes[0]) == 200 // load_scenario().coupling.shape_every
+    assert len(rod_shapes[0]) == 200 // sc.coupling.shape_every
     # a real cast: the tip moved (back, at first: the rod bends under the stroke) and the
     # line picked up speed
     assert np.linalg.norm(s["end_pos"][-1] - s["end_pos"][0]) > 0.05
@@ -158,8 +163,8 @@ def test_fe_one_way_recording_equals_the_rod_solver(castsim, tmp_path):
 def test_fe_explicit_over_zenoh_equals_in_process(castsim, tmp_path):
     # both through the CLI, so both run with the services' single-threaded BLAS (a
     # multi-threaded dense solve in the test process differs at 1e-6 on the SDIRK2 line)
-    z = _ok(run_json(castsim, "run", "--coupling", "explicit", "--duration", "0.15", "--out", "ex.mcap"))
-    p = _ok(run_json(castsim, "run", "--coupling", "explicit", "--duration", "0.15", "--out", "ip.mcap",
+    z = _ok(run_json(castsim, "run", R, "--coupling", "explicit", "--duration", "0.15", "--out", "ex.mcap"))
+    p = _ok(run_json(castsim, "run", R, "--coupling", "explicit", "--duration", "0.15", "--out", "ip.mcap",
                      "--in-process"))
     rz, rp = Recording.open(tmp_path / "ex.mcap"), Recording.open(tmp_path / "ip.mcap")
     sz, sp = _samples(rz), _samples(rp)
@@ -181,7 +186,7 @@ def test_two_way_half_cast_explicit_and_implicit_agree_and_energy_balances(casts
     runs = {"explicit": ("--coupling", "explicit"), "implicit": ("--coupling", "implicit"),
             "fine": ("--coupling", "explicit", "--set", "line.dt=1e-4"),
             "oneway": ("--coupling", "one-way")}
-    procs = {name: castsim.start("run", *flags, "--interface-jacobian", "on", "--duration", "0.5",
+    procs = {name: castsim.start("run", R, *flags, "--interface-jacobian", "on", "--duration", "0.5",
                                  "--out", f"{name}.mcap", "--run", name, "--json", "--quiet")
              for name, flags in runs.items()}
     docs = {}
@@ -226,7 +231,7 @@ def test_two_way_half_cast_explicit_and_implicit_agree_and_energy_balances(casts
 
 def test_plain_explicit_without_jacobian_diverges_with_a_clear_error(castsim, tmp_path):
     t0 = time.monotonic()
-    doc = run_json(castsim, "run", "--coupling", "explicit", "--interface-jacobian", "off",
+    doc = run_json(castsim, "run", R, "--coupling", "explicit", "--interface-jacobian", "off",
                    "--duration", "0.2", "--out", "div.mcap")
     assert doc["_rc"] == 1 and doc["ok"] is False, doc
     msg = doc["error"]

@@ -34,8 +34,8 @@ def _assert_conformant(report) -> None:
 
 
 @pytest.mark.parametrize("role, command, scenario, windows", [
-    ("line", f"{PY} -m castsim line", "flexible", 10),
-    ("rod", f"{PY} -m castsim rod", "flexible", 10),
+    ("line", f"{PY} -m castsim line", "flexible-regularised", 10),
+    ("rod", f"{PY} -m castsim rod", "flexible-regularised", 10),
     ("rod", f"{PY} -m castsim rigid-rod", "rigid", 10),
 ], ids=["line", "fe-rod", "rigid-rod"])
 def test_our_services_conform(role, command, scenario, windows):

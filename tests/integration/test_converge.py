@@ -32,7 +32,7 @@ def _shape_at(rec: Recording, t: float) -> np.ndarray:
     return pos[i]
 
 
-@pytest.mark.parametrize("name", ["flexible", "rigid"])
+@pytest.mark.parametrize("name", ["flexible", "flexible-regularised", "rigid"])
 def test_shipped_default_is_converged_at_reduced_duration(castsim, tmp_path, name):
     rc, out, err = castsim.run("converge", name, "--duration", "0.3", "--at", "0.3", "--out-dir", "cv", "--json",
                                "--quiet", "--levels", "2", timeout=600)

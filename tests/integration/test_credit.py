@@ -41,7 +41,7 @@ def per_window(samples: list[tuple[str, bytes]]) -> list[tuple[str, bytes]]:
 
 
 def test_credit_same_line_results_fewer_round_trips(spawn, zenoh_hub, run_name):
-    sc = load_scenario("flexible").with_overrides({"run.duration": DURATION})
+    sc = load_scenario("flexible-regularised").with_overrides({"run.duration": DURATION})
     n = int(sc.n_windows)
     assert n == 120 and CREDIT >= 10
     for who, cmd in (("rod", "rod"), ("line", "line")):
@@ -101,7 +101,7 @@ def test_restore_merged_into_step_same_result_fewer_requests(spawn, zenoh_hub, r
     """Implicit coupling over Zenoh with the real services: Step(restore=True) instead of
     Restore + Step, and the window's first Step with checkpoint=True instead of
     Checkpoint + Step, give the same cast bit for bit, with no Restore or Checkpoint sent."""
-    sc = load_scenario("flexible").with_overrides({
+    sc = load_scenario("flexible-regularised").with_overrides({
         "run.duration": 0.01, "coupling.scheme": "implicit", "coupling.interface_jacobian": True})
     for who, cmd in (("rod", "rod"), ("line", "line")):
         spawn([sys.executable, "-m", "castsim", cmd, "--run", run_name, *zenoh_hub.args()], name=who)

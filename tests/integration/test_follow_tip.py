@@ -53,7 +53,7 @@ def _collect(session, run: str):
 
 
 def test_following_line_same_cast_one_step_per_window(spawn, zenoh_hub, run_name):
-    sc = load_scenario("flexible").with_overrides({"run.duration": 0.02, **IMPLICIT})
+    sc = load_scenario("flexible-regularised").with_overrides({"run.duration": 0.02, **IMPLICIT})
     for who in ("rod", "line"):
         spawn([sys.executable, "-m", "castsim", who, "--run", run_name, *zenoh_hub.args()], name=who)
     session = zenoh_hub.session
@@ -97,7 +97,7 @@ def test_following_line_same_cast_one_step_per_window(spawn, zenoh_hub, run_name
 
 
 def test_castsim_run_records_every_followed_iteration(castsim, tmp_path):
-    rc, out, err = castsim.run("run", "--coupling", "implicit", "--interface-jacobian", "on", "--duration", "0.02",
+    rc, out, err = castsim.run("run", "flexible-regularised", "--coupling", "implicit", "--interface-jacobian", "on", "--duration", "0.02",
                                "--out", "imp.mcap", "--run", "follow", "--json", "--quiet", timeout=170.0)
     assert rc == 0, err[-3000:]
     rec = Recording.open(tmp_path / "imp.mcap")
@@ -110,7 +110,7 @@ def test_castsim_run_records_every_followed_iteration(castsim, tmp_path):
 
 def test_refused_followed_iteration_fails_at_once_naming_the_field(spawn, zenoh_hub, run_name):
     at = 3
-    sc = load_scenario("flexible").with_overrides({"run.duration": 0.01, **IMPLICIT})
+    sc = load_scenario("flexible-regularised").with_overrides({"run.duration": 0.01, **IMPLICIT})
     spawn([sys.executable, "-m", "castsim", "rod", "--run", run_name, *zenoh_hub.args()], name="rod")
     line_proc = spawn([sys.executable, str(STANDIN), "--at", str(at), "--run", run_name, *zenoh_hub.args()],
                       name="line")
@@ -135,7 +135,7 @@ def test_refused_followed_iteration_fails_at_once_naming_the_field(spawn, zenoh_
 
 
 def test_forged_tips_for_followed_iterations_fail_the_run_as_a_foreign_publisher(spawn, zenoh_hub, run_name):
-    sc = load_scenario("flexible").with_overrides({"run.duration": 0.01, **IMPLICIT})
+    sc = load_scenario("flexible-regularised").with_overrides({"run.duration": 0.01, **IMPLICIT})
     for who in ("rod", "line"):
         spawn([sys.executable, "-m", "castsim", who, "--run", run_name, *zenoh_hub.args()], name=who)
     session = zenoh_hub.session

@@ -47,7 +47,7 @@ def test_orchestrator_help_has_no_stray_markup_and_names_the_shipped_scenarios(c
     code, out, _ = castsim.run("orchestrator", "--help", timeout=60)
     assert code == 0 and "`" not in out and ".." not in out
     code, out, _ = castsim.run("scenarios", "--help", timeout=60)
-    shipped = "flexible, flexible-paper, flexible-physical, rigid"
+    shipped = "flexible, flexible-paper, flexible-regularised, rigid"
     assert code == 0 and "``" not in out and shipped in out
     flat = _flat(out)
     assert shipped in flat

@@ -20,7 +20,7 @@ def _same(a: dict, b: dict) -> None:
 
 
 def test_the_recorders_metrics_over_zenoh_are_the_files(tmp_path):
-    sc = load_scenario("flexible").with_overrides({"run.duration": 0.3})
+    sc = load_scenario("flexible-regularised").with_overrides({"run.duration": 0.3})
     out = tmp_path / "z.mcap"
     res = launch(sc, run="metricsz", out=out, log_dir=tmp_path)
     assert res["recorded_metrics"] is not None, "the recorder's Finish Ack carried no metrics"
@@ -30,7 +30,7 @@ def test_the_recorders_metrics_over_zenoh_are_the_files(tmp_path):
 
 
 def test_the_in_process_metrics_are_the_files(tmp_path):
-    sc = load_scenario("flexible").with_overrides({"run.duration": 0.3})
+    sc = load_scenario("flexible-regularised").with_overrides({"run.duration": 0.3})
     out = tmp_path / "i.mcap"
     res = launch_in_process(sc, run="metricsi", out=out)
     _same(res["recorded_metrics"], recording_metrics(Recording.open(out)))

@@ -8,7 +8,7 @@ from pathlib import Path
 from castsim.services.scenario import load_scenario, shipped_scenarios
 
 REPO = Path(__file__).resolve().parents[2]
-SHIPPED = ("cast1", "flexible", "flexible-paper", "flexible-physical", "rigid", "rigid-paper")
+SHIPPED = ("cast1", "flexible", "flexible-paper", "flexible-regularised", "rigid", "rigid-paper")
 
 
 def test_list_names_every_shipped_scenario_with_its_description(castsim):
@@ -33,7 +33,7 @@ def test_show_prints_the_shipped_toml(castsim):
         assert out.startswith(text) and tomllib.loads(out) == tomllib.loads(text)
         assert all(line == "" or line.startswith("#") for line in out[len(text):].splitlines())
     code, out, err = castsim.run("scenarios", "show", "bamboo", timeout=60)
-    assert code == 2 and out == "" and "bamboo" in err and "flexible, flexible-paper, flexible-physical, rigid" in err
+    assert code == 2 and out == "" and "bamboo" in err and "flexible, flexible-paper, flexible-regularised, rigid" in err
 
 
 def test_copy_writes_an_editable_copy_and_never_overwrites_without_force(castsim, tmp_path):
@@ -55,7 +55,7 @@ def test_copy_writes_an_editable_copy_and_never_overwrites_without_force(castsim
 
 def test_show_prints_every_unmeasured_input_beside_its_value_range_and_source(castsim):
     from castsim.services.designer.uncertainty import RANGES
-    code, out, err = castsim.run("scenarios", "show", "flexible", timeout=60)
+    code, out, err = castsim.run("scenarios", "show", "flexible-regularised", timeout=60)
     assert code == 0, err
     shown = {line.split(" = ", 1)[0][len("#   "):]: line for line in out.splitlines() if line.startswith("#   ")}
     assert set(shown) == set(RANGES)

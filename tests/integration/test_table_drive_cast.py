@@ -46,7 +46,7 @@ def test_a_table_drive_rigid_cast_follows_the_moving_butt(castsim, tmp_path):
 
 
 def test_a_table_drive_fe_cast_is_the_solver_driven_directly(castsim, tmp_path):
-    path = _write(tmp_path, "flexible")
+    path = _write(tmp_path, "flexible-regularised")
     _ok(run_json(castsim, "run", str(path), "--duration", "0.01", "--out", "ft.mcap"))
     s = _samples(Recording.open(tmp_path / "ft.mcap"))
     dyn = direct_rod(load_scenario(str(path)))

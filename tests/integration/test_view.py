@@ -37,7 +37,7 @@ def casts(tmp_path_factory) -> list[Path]:
 
     folder = tmp_path_factory.mktemp("view")
     out = []
-    for name, source, over in (("cast1", "cast1", {}), ("nine", "flexible", {"line.length": 9.0})):
+    for name, source, over in (("cast1", "cast1", {}), ("nine", "flexible-regularised", {"line.length": 9.0})):
         sc = load_scenario(source).with_overrides({"run.duration": DURATIONS[name], **over})
         path = folder / f"{name}.mcap"
         launch_in_process(sc, run=f"view{name}", out=path)

@@ -16,7 +16,7 @@ from castsim.services.scenario import load_scenario
 
 
 def test_a_one_way_cast_over_zenoh_is_batched_and_recorded_losslessly(tmp_path):
-    sc = load_scenario("flexible").with_overrides({"run.duration": 0.2})
+    sc = load_scenario("flexible-regularised").with_overrides({"run.duration": 0.2})
     n = int(sc.n_windows)
     assert sc.coupling.scheme == "one-way" and n == 200
     z = launch(sc, run="wirez", out=tmp_path / "z.mcap", log_dir=tmp_path)

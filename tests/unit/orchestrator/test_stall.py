@@ -29,7 +29,7 @@ def tight(duration: float, **coupling):
     ov = {"run.duration": duration, "coupling.scheme": "implicit", "coupling.relaxation": "iqn-ils",
           "coupling.tol": TIGHT, "coupling.shape_every": 0}
     ov.update({f"coupling.{k}": v for k, v in coupling.items()})
-    return load_scenario("flexible").with_overrides(ov)
+    return load_scenario("flexible-regularised").with_overrides(ov)
 
 
 @pytest.mark.timeout(120)

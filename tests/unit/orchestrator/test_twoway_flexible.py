@@ -153,9 +153,9 @@ def test_explicit_paper_rod_line_books_close():
 
 @pytest.mark.timeout(120)
 def test_explicit_and_implicit_agree_on_the_default_cast():
-    ex, pe = _cast("flexible", "explicit")
-    im, pi = _cast("flexible", "implicit")
-    one, p1 = _cast("flexible", "one-way")
+    ex, pe = _cast("flexible-regularised", "explicit")   # the coupling's accuracy, not the line's damping
+    im, pi = _cast("flexible-regularised", "implicit")
+    one, p1 = _cast("flexible-regularised", "one-way")
     assert ex.iterations.max() == 1 and im.iterations.mean() <= 6.0
     effect = float(np.linalg.norm(p1 - pi, axis=1).max())
     gap = float(np.linalg.norm(pe - pi, axis=1).max())

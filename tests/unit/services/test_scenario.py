@@ -42,12 +42,17 @@ def test_shipped_scenarios_load_with_the_papers_values():
     assert paper.name == "flexible-paper" and (paper.rod["dt"], paper.rod["integrator"]) == (1e-4, "newmark")
     assert {k: v for k, v in paper.rod.items() if k not in ("dt", "integrator")} == \
         {k: v for k, v in flex.rod.items() if k not in ("dt", "integrator")}
-    # the default runs the converged line (README, Convergence); flexible-paper keeps the
+    # the default runs the converged physical line (η 5 ms, EI 1e-4 at 960 elements; README,
+    # Convergence), flexible-regularised the regularised 120-element one; flexible-paper keeps the
     # paper's Robson chain (30 elements, RK4 1 ms); everything else of the line is the paper's
     assert (paper.line["dt"], paper.line["n_elements"], paper.line["integrator"]) == (1e-3, 30, "rk4")
     assert not {"EI", "eta", "leader_length", "fly_mass"} & set(paper.line)
     assert (flex.line["n_elements"], flex.line["integrator"], flex.line["EI"], flex.line["eta"]) == \
+        (960, "sdirk2", 1e-4, 5e-3)
+    reg = load_scenario("flexible-regularised")
+    assert (reg.line["n_elements"], reg.line["integrator"], reg.line["EI"], reg.line["eta"]) == \
         (120, "sdirk2", 1e-3, 0.05)
+    assert (reg.rod, reg.drive, reg.coupling) == (flex.rod, flex.drive, flex.coupling)
     assert flex.line["dt"] == pytest.approx(1e-3 / 3, rel=1e-12)
     shared = ("length", "level_length", "r_level", "r_end", "density", "rho_air", "Cs", "rotational_inertia", "air")
     assert {k: paper.line[k] for k in shared} == {k: flex.line[k] for k in shared}
@@ -56,14 +61,14 @@ def test_shipped_scenarios_load_with_the_papers_values():
     assert flex.rod["shear_factor"] == 0.5 and flex.rod["poisson"] == 0.0
     assert flex.rod["braking"] == "critical"
     line = flex.line
-    assert (line["length"], line["n_elements"], line["level_length"]) == (10.0, 120, 8.0)
+    assert (line["length"], line["n_elements"], line["level_length"]) == (10.0, 960, 8.0)
     assert (line["r_level"], line["r_end"], line["density"]) == (0.52e-3, 0.30e-3, 1158.0)
     assert line["rotational_inertia"] is True and paper.line["rotational_inertia"] is True
     assert paper.coupling == CouplingSettings() and flex.coupling.shape_every == 5
 
     rigid = load_scenario("rigid")
     assert rigid.rod == {"model": "rigid", "length": 2.69}
-    assert rigid.line == flex.line and rigid.drive == flex.drive
+    assert rigid.line == reg.line and rigid.drive == flex.drive   # rigid keeps the regularised line
     assert load_scenario("rigid-paper").line == paper.line
 
 

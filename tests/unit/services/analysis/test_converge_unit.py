@@ -11,7 +11,7 @@ from castsim.services.scenario import load_scenario
 
 
 def test_refinement_doubles_elements_and_halves_steps_of_line_and_fe_rod():
-    sc = load_scenario("flexible")
+    sc = load_scenario("flexible-regularised")   # its h/4 is within the bounds (the default's 3840 elements are not)
     fine, changes = refinement(sc)
     assert fine.line["n_elements"] == 2 * sc.line["n_elements"] and fine.line["dt"] == sc.line["dt"] / 2
     assert fine.rod["n_elements"] == 2 * sc.rod["n_elements"] and fine.rod["dt"] == sc.rod["dt"] / 2
@@ -49,7 +49,9 @@ def test_three_levels_judge_each_refinement_and_the_richardson_error():
 
 @pytest.mark.parametrize("name, over, checked, words", [
     ("flexible", {}, True, "converged there"),
-    ("flexible", {"coupling.scheme": "implicit"}, True, "coupling.scheme=implicit"),
+    ("flexible", {"coupling.scheme": "implicit"}, False, "not checked"),
+    ("flexible-regularised", {}, True, "converged there"),
+    ("flexible-regularised", {"coupling.scheme": "implicit"}, True, "coupling.scheme=implicit"),
     ("rigid", {}, True, "converged there"),
     ("flexible", {"coupling.scheme": "explicit"}, False, "not checked"),
     ("flexible", {"line.n_elements": 60}, False, "not checked"),

@@ -1,5 +1,6 @@
-"""The shipped `flexible-physical` (issue 21 item 1): the flexible cast with the line's
-physical bending damping and stiffness, at the resolution `castsim converge` needs."""
+"""The default `flexible` (issue 21 item 1): the flexible cast with the line's physical
+bending damping and stiffness, at the resolution `castsim converge` needs; its regularised
+option `flexible-regularised` differs only in the line's η, EI and element count."""
 from __future__ import annotations
 
 import pytest
@@ -11,8 +12,11 @@ from castsim.services.scenario import load_scenario
 PHYSICAL = ("line.EI", "line.eta", "line.leader_EI")
 
 
-def test_it_is_flexible_with_only_the_line_s_damping_stiffness_and_resolution_changed():
-    phys, flex = load_scenario("flexible-physical"), load_scenario("flexible")
+def test_the_default_is_the_physical_line_and_the_regularised_option_differs_only_there():
+    from castsim.services.scenario import DEFAULT_SCENARIO
+
+    assert DEFAULT_SCENARIO == "flexible" and load_scenario(None).name == "flexible"
+    phys, flex = load_scenario("flexible"), load_scenario("flexible-regularised")
     assert (phys.rod, phys.drive, phys.coupling, phys.duration) == (flex.rod, flex.drive, flex.coupling,
                                                                     flex.duration)
     changed = {k for k in flex.line.keys() | phys.line.keys() if flex.line.get(k) != phys.line.get(k)}
@@ -22,16 +26,16 @@ def test_it_is_flexible_with_only_the_line_s_damping_stiffness_and_resolution_ch
 
 @pytest.mark.parametrize("name", PHYSICAL)
 def test_its_damping_and_stiffness_lie_inside_the_physical_ranges_not_flagged(name):
-    phys, flex = load_scenario("flexible-physical"), load_scenario("flexible")
+    phys, flex = load_scenario("flexible"), load_scenario("flexible-regularised")
     r = RANGES[name]
     assert r.lo <= value(name, phys) <= r.hi, (name, value(name, phys), r)
     assert "[regulariser" not in range_line(name, phys) and "[outside" not in range_line(name, phys)
-    if r.regulariser:   # flexible's own value is the regulariser, and is shown as one
+    if r.regulariser:   # flexible-regularised's value is the regulariser, and is shown as one
         assert not r.lo <= value(name, flex) <= r.hi and "[regulariser, outside]" in range_line(name, flex)
 
 
 def test_the_line_it_builds_carries_that_damping_and_stiffness():
-    sc = load_scenario("flexible-physical")
+    sc = load_scenario("flexible")
     a = FlyLineAdapter()
     a.configure(sc.configure("test", "line"))
     p = a.line.params
@@ -45,7 +49,7 @@ def _nodes(sc) -> int:
     return a.line.params.n + 1
 
 
-@pytest.mark.parametrize("name,levels", [("flexible-physical", 2), ("flexible", 2), ("flexible", 3)])
+@pytest.mark.parametrize("name,levels", [("flexible", 2), ("flexible-regularised", 2), ("flexible-regularised", 3)])
 def test_converge_snapshots_keep_the_finest_line_within_the_recorder_bound_and_hit_the_check_times(name, levels):
     from castsim.recorder.bounds import MAX_SHAPE_NODES
     from castsim.services.analysis.converge import CHECK_TIMES, refinement, shape_every
@@ -59,4 +63,12 @@ def test_converge_snapshots_keep_the_finest_line_within_the_recorder_bound_and_h
         return (sc.n_windows // k + 1) * nodes <= MAX_SHAPE_NODES and all(m % k == 0 for m in marks)
 
     assert fits(every) and not any(fits(k) for k in range(1, every))   # the least such spacing
-    assert (every == 1) == (name == "flexible")   # the shipped default keeps its 1 ms snapshots
+    assert (every == 1) == (name == "flexible-regularised")   # the 120-element line keeps 1 ms snapshots
+
+
+def test_converge_runs_two_levels_by_default_where_h4_would_pass_the_element_bound():
+    from castsim.services.analysis.converge import default_levels
+
+    levels, why = default_levels(load_scenario("flexible"))
+    assert levels == 2 and "line.n_elements" in why and "3840" in why
+    assert default_levels(load_scenario("flexible-regularised")) == (3, None)
