@@ -22,7 +22,7 @@ from netns_harness import ROUTER_PORT, lan, loopback, pki, report, start_cast, w
 
 pytestmark = [pytest.mark.netns, pytest.mark.timeout(120)]
 
-DURATION = 0.1  # s of the flexible cast (the default scenario): 100 windows
+DURATION = 0.1  # s of flexible-regularised (the default cast with the 120-element line: transport, not physics): 100 windows
 
 
 def assert_same_cast(got: Recording, want: Recording, rtol: float = 1e-9) -> None:
@@ -42,7 +42,7 @@ def assert_same_cast(got: Recording, want: Recording, rtol: float = 1e-9) -> Non
 def test_a_cast_over_five_hosts_with_tls_and_auth_equals_the_loopback_cast(lan, pki, tmp_path, report, loopback):
     out = tmp_path / "hosts.mcap"
     t0 = time.monotonic()
-    procs = start_cast(lan, pki, "hosts", "flexible", out=out, duration=DURATION)
+    procs = start_cast(lan, pki, "hosts", "flexible-regularised", out=out, duration=DURATION)
     orch = procs["orchestrator"]
     # each service is a client of the router from its own host's address
     clients = {lan.addr[h] for h in ("recorder", "rod", "line", "orchestrator")}
@@ -58,10 +58,10 @@ def test_a_cast_over_five_hosts_with_tls_and_auth_equals_the_loopback_cast(lan, 
     rec = Recording.open(out)
     assert rec.finalized and rec.runs == ["hosts"]
     assert rec.count(rec.key("rod/tip")) == 100 and rec.count(rec.key("line/tip_force")) == 100
-    ref_doc, ref = loopback("flexible", DURATION)
+    ref_doc, ref = loopback("flexible-regularised", DURATION)
     assert_same_cast(rec, ref)
     assert summary["peak_fly_speed"] == pytest.approx(ref_doc["peak_fly_speed"], rel=1e-9)
-    report(f"flexible {DURATION} s over 5 namespaces, TLS+mTLS+usrpwd: real-time factor "
+    report(f"flexible-regularised {DURATION} s over 5 namespaces, TLS+mTLS+usrpwd: real-time factor "
            f"{summary['real_time_factor']:.3f} (loopback embedded {ref_doc['real_time_factor']:.3f}), "
            f"{wall:.1f} s from the services' start to the orchestrator's exit")
 
