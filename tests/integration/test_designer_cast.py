@@ -21,7 +21,10 @@ def test_station_rod_and_aftm_line_cast_over_zenoh(castsim_cast, castsim_recordi
     res = castsim_cast(EXAMPLE, duration=0.01, overrides=over)
     s = res.summary
     assert s["ok"] and s["windows"] == 10
-    assert s["warnings"] == list(sc.warnings) and s["warnings"][0].startswith("rod.stations[0].od: 31 mm")
+    # the scenario's warnings lead; a two-way 10 ms cast moves ~1e-10 J, so the energy audits'
+    # relative tolerances may add theirs after them
+    assert s["warnings"][:len(sc.warnings)] == list(sc.warnings)
+    assert s["warnings"][0].startswith("rod.stations[0].od: 31 mm")
     rec = castsim_recording(res)
     again = loads_scenario(rec.scenario_toml)   # the stored TOML still has its units and stations
     assert again.rod == sc.rod and again.line["aftm"] == 5
