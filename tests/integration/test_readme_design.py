@@ -1,98 +1,148 @@
 """The README's "Design a rod" walk-through and "Sweeps" block run as shown, line by line,
 in one fresh folder (each command through ``sh -c`` with this environment's ``castsim``
-on PATH), and leave the files they name with the content they promise.
+on PATH, the shipped ``examples/designer`` copied in), and leave what they promise.
 
-A command marked ``# (VERB: issue N item M)`` uses a verb another branch adds (rod-info,
-N-way compare): when this installation does not have it yet — the command ends in an
-argparse usage error (exit 2, "invalid choice" / "unrecognized arguments") — it is
-listed and the test is skipped at the end, after every other command passed, naming them.
+The walk-through as shown (``--ensemble 8``: two minutes or more of casts) is
+`test_design_a_rod_walkthrough_as_shown`, run only with ``-m walkthrough`` (README, "Design a
+rod"); the default suite runs the same commands with two input sets and ``--json``
+(`test_design_a_rod_runs_with_two_input_sets`).
 """
 from __future__ import annotations
 
+import json
 import os
 import re
+import shutil
 import subprocess
 import sys
+import time
+import tomllib
 from pathlib import Path
 
 import pytest
 
 from castsim.recorder.reader import Recording
+from castsim.services.analysis.metrics import METRICS
 from castsim.services.sweep.table import read_csv
 
 REPO = Path(__file__).resolve().parents[2]
-USAGE = re.compile(r"invalid choice|unrecognized arguments|the following arguments are required")
+DESIGNER = REPO / "examples" / "designer"
+BASE, STIFF = "taper-9ft-5wt", "taper-9ft-5wt-stiff-tip"
+VERDICTS = {"higher", "lower", "not distinguishable"}
+WALKTHROUGH_LIMIT = 300.0   # s: the README's "under 5 minutes of commands"
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = pytest.mark.timeout(600)
 
 
-def _block(heading: str) -> list[tuple[str, str | None]]:
-    """(command, marker) of the first ```bash block after ``heading``; marker: the
-    ``(VERB: issue …)`` note of a command that depends on another branch, else None."""
+def _block(heading: str) -> list[str]:
+    """The commands of the first ```bash block after ``heading`` (comments dropped)."""
     text = (REPO / "README.md").read_text()
     text = text[text.index(heading):]
     body = re.search(r"```bash\n(.*?)```", text, re.S).group(1)
+    return [c.strip() for c in (line.partition("  #")[0] for line in body.splitlines()) if c.strip()]
+
+
+def _run(cmds: list[str], cwd: Path) -> list[tuple[str, float, str]]:
+    """Run every command; (command, wall time s, stdout) of each."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CASTSIM_")}
+    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
     out = []
-    for line in body.splitlines():
-        cmd, _, comment = line.partition("  #")
-        if cmd.strip():
-            m = re.search(r"\(([^():]+): issue \d+ item \d+\)", comment)
-            out.append((cmd.strip(), m.group(0) if m else None))
+    for cmd in cmds:
+        t0 = time.monotonic()
+        r = subprocess.run(["sh", "-c", cmd], cwd=cwd, env=env, capture_output=True, text=True, timeout=500)
+        assert r.returncode == 0, f"{cmd!r} exited {r.returncode}:\n{r.stderr[-3000:]}"
+        assert "Traceback" not in r.stderr, (cmd, r.stderr[-3000:])
+        out.append((cmd, time.monotonic() - t0, r.stdout))
     return out
 
 
-def _run(cmds: list[tuple[str, str | None]], cwd: Path) -> list[str]:
-    """Run every command; the marked ones whose verb is missing, as "command (marker)"."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith("CASTSIM_")}
-    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
-    missing = []
-    for cmd, marker in cmds:
-        r = subprocess.run(["sh", "-c", cmd], cwd=cwd, env=env, capture_output=True, text=True, timeout=240)
-        if marker and r.returncode == 2 and USAGE.search(r.stderr):
-            why = r.stderr.strip().splitlines()[-1].split(" (choose from")[0]
-            missing.append(f"{cmd!r} {marker}: {why}")
-            continue
-        assert r.returncode == 0, f"{cmd!r} exited {r.returncode}:\n{r.stderr[-3000:]}"
-        assert "Traceback" not in r.stderr, (cmd, r.stderr[-3000:])
-    return missing
-
-
-def test_design_a_rod_runs_as_shown(tmp_path):
+def _walkthrough(tmp_path: Path) -> list[str]:
     cmds = _block("## Design a rod")
-    assert cmds[0][0] == "castsim scenarios copy flexible my_rod.toml" and len(cmds) >= 6
-    assert all(c.startswith("castsim ") and "--duration" in c for c, _ in cmds if c.startswith(("castsim run", "castsim sweep"))
-               and "--check" not in c)
-    missing = _run(cmds, tmp_path)
-    assert (tmp_path / "stiff_tip.toml").read_text().startswith("# castsim run: scenario OK")
-    assert Recording.open(tmp_path / "stiff_tip.mcap").ending == "completed"
-    rows = read_csv(tmp_path / "tips" / "sweep.csv")
-    assert [r["rod.sections.2.od_top"] for r in rows] == ["0.0015", "0.00168", "0.002"]
-    assert all(r["ok"] == "true" for r in rows)
-    for r in rows:  # the files the walk-through names, and each holds its tip
-        rec = Recording.open(tmp_path / r["recording"])
-        assert rec.ending == "completed" and f"od_top = {r['rod.sections.2.od_top']}" in rec.scenario_toml
-    speeds = [float(r["fly_speed_10ms_m_s"]) for r in rows]
-    assert len(set(speeds)) == 3 and all(s > 1.0 for s in speeds)  # three different casts
-    assert (tmp_path / "tips.png").read_bytes()[:4] == b"\x89PNG"
-    if missing:
-        pytest.skip("every other command ran; not in this installation yet: " + "; ".join(missing))
-    assert (tmp_path / "tips-compare.png").stat().st_size > 1000
-    assert (tmp_path / "stiff-tip-bands.png").stat().st_size > 10_000   # the ensemble's bands (issue 21 item 3)
+    assert [c.split()[1] for c in cmds] == ["rod-info", "rod-info", "run", "compare"], cmds
+    assert all(f"examples/designer/{BASE}" in c for c in cmds)
+    assert "--ensemble 8 " in cmds[-1] and f"{BASE}.converge.json" in cmds[-1]
+    assert "--duration" not in " ".join(cmds)   # the whole cast: the turn-over metrics need it
+    shutil.copytree(DESIGNER, tmp_path / "examples" / "designer")
+    return cmds
+
+
+def _check_first_three(runs, tmp_path: Path) -> None:
+    assert "taper-9ft-5wt — FE rod, 4 sections" in runs[0][2] and "2.20" in runs[1][2]
+    rec = Recording.open(tmp_path / "taper.mcap")
+    assert rec.ending == "completed"
+    summary = runs[2][2]
+    assert "implicit" in summary and "turn-over time" in summary and "warning" not in summary
+
+
+def test_the_stiff_tip_differs_only_in_its_tip_top_diameter():
+    """The variant is the base file but for the tip-top OD (and its run's name and description):
+    the comparison's one change; both two-way; the converge file the walk-through reads is the
+    base's, three levels."""
+    a, b = (tomllib.loads((DESIGNER / f"{n}.toml").read_text()) for n in (BASE, STIFF))
+    assert (a["rod"]["stations"][-1]["od"], b["rod"]["stations"][-1]["od"]) == ("1.9 mm", "2.2 mm")
+    for doc in (a, b):
+        del doc["rod"]["stations"][-1]["od"], doc["run"]["name"], doc["run"]["description"]
+    assert a == b and a["coupling"]["scheme"] == "implicit"
+    doc = json.loads((DESIGNER / f"{BASE}.converge.json").read_text())
+    assert doc["ok"] and doc["scenario"] == BASE and doc["levels"] == 3
+
+
+def test_design_a_rod_runs_with_two_input_sets(tmp_path):
+    """The walk-through's commands as shown, but the ensemble with 2 input sets and --json:
+    every metric has each design's band and a paired difference with a band and a verdict."""
+    cmds = _walkthrough(tmp_path)
+    cmds[-1] = cmds[-1].replace("--ensemble 8 ", "--ensemble 2 ") + " --json"
+    runs = _run(cmds, tmp_path)
+    _check_first_three(runs, tmp_path)
+    doc = json.loads(runs[-1][2])
+    assert doc["ok"] and doc["labels"] == [BASE, STIFF] and doc["sampling"]["n"] == 2
+    assert "converge" in doc["numerical"]["how"]
+    names = [m.name for m in METRICS if m.name in doc["metrics"]]
+    assert {"fly_speed_10ms", "loop_height", "tip_speed_peak", "turnover_time"} <= set(names)
+    for name in names:
+        for lab in (BASE, STIFF):
+            b = doc["metrics"][name][lab]
+            assert b["lo"] <= b["median"] <= b["hi"], (name, lab, b)
+        d = doc["differences"][name][STIFF]
+        assert d["lo"] <= d["median"] <= d["hi"] and d["verdict"] in VERDICTS, (name, d)
+        assert d["error"] is not None and d["error"] > 0, (name, d)
+    assert (tmp_path / "stiff-tip.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.walkthrough
+def test_design_a_rod_walkthrough_as_shown(tmp_path, request):
+    """The walk-through exactly as shown, in under 5 minutes of commands; the printed table
+    gives every metric a band per design and a paired difference with a band and a verdict."""
+    if "walkthrough" not in (request.config.getoption("markexpr") or ""):
+        pytest.skip("the whole walk-through (8 input sets, minutes of casts) runs with -m walkthrough")
+    runs = _run(_walkthrough(tmp_path), tmp_path)
+    for cmd, wall, _ in runs:
+        print(f"{wall:7.1f} s  {cmd}")
+    total = sum(w for _, w, _ in runs)
+    print(f"{total:7.1f} s  in all")
+    assert total < WALKTHROUGH_LIMIT
+    _check_first_three(runs, tmp_path)
+    text = runs[-1][2]
+    cell = r"-?[\d.e+-]+ \[-?[\d.e+-]+, -?[\d.e+-]+\]"
+    bands = re.findall(rf"^\| [^|]+\| ({cell}) +\| ({cell}) +\|$", text, re.M)
+    diffs = re.findall(rf"^\| [^|]+\| ({cell}) +\| ±[\d.e+-]+ +\| (higher|lower|not distinguishable) +\|$", text, re.M)
+    assert len(bands) >= 10 and len(diffs) == len(bands), text
+    assert (tmp_path / "stiff-tip.png").read_bytes()[:4] == b"\x89PNG"
 
 
 def test_the_sweeps_block_runs_as_shown(tmp_path):
     cmds = _block("## Sweeps (`castsim sweep`)")
-    assert all(c.startswith("castsim sweep ") for c, _ in cmds) and len(cmds) >= 3
+    assert all(c.startswith("castsim sweep ") for c in cmds) and len(cmds) >= 3
     try:
         import distributed  # noqa: F401
     except ImportError:
-        cmds = [(c, m) for c, m in cmds if "--engine dask" not in c]  # the extra is not installed
-    assert _run(cmds, tmp_path) == []
+        cmds = [c for c in cmds if "--engine dask" not in c]  # the extra is not installed
+    _run(cmds, tmp_path)
     assert sorted(p.name for p in (tmp_path / "sweep").iterdir()) == [
         "length=10.mcap", "length=8.mcap", "sweep.csv", "sweep.png"]
     rows = read_csv(tmp_path / "sweep" / "sweep.csv")
     assert [r["line.length"] for r in rows] == ["8", "10"] and all(r["ok"] == "true" for r in rows)
-    if any("--engine dask" in c for c, _ in cmds):  # the same sweep on Dask: the same metrics
+    if any("--engine dask" in c for c in cmds):  # the same sweep on Dask: the same metrics
         dask_rows = read_csv(tmp_path / "on-dask" / "sweep.csv")
         assert [{k: v for k, v in r.items() if k != "recording"} for r in dask_rows] == \
             [{k: v for k, v in r.items() if k != "recording"} for r in rows]
