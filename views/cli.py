@@ -27,12 +27,14 @@ from pathlib import Path
 from typing import Any, Callable
 
 from castsim.outputs import OutputRefused, check_output
+from castsim.services.argtypes import add_output, float_in, outputs
 from castsim.services.argtypes import positive_int as _positive_int
 
 from castsim.recorder.bounds import printable
 from castsim.recorder.errors import RecorderError
 from castsim.recorder.reader import Recording
 
+from .compare_table import compare_values, format_compare, split_labels
 from .inspect import catalogue, format_inspect
 
 
@@ -50,6 +52,7 @@ def guarded(command: str, handler: Callable[[argparse.Namespace], int]) -> Calla
     problem instead of ending in a traceback. Numeric warnings on such data are
     silenced: the figures show what there is."""
     def run(args: argparse.Namespace) -> int:
+        outputs(args)  # a missing output is a usage error before a missing input is looked for
         files = getattr(args, "files", None) or [getattr(args, "file", "?")]
         # compare --ensemble takes scenario names too: its own loader names a missing one
         missing = None if getattr(args, "ensemble", None) is not None else \
@@ -76,8 +79,9 @@ def guarded(command: str, handler: Callable[[argparse.Namespace], int]) -> Calla
     return run
 
 
-def _open(path: str, run: str | None = None) -> Recording:
-    # the commands print one clear line per problem; the reader's log warnings would repeat it
+def open_recording(path: str, run: str | None = None) -> Recording:
+    """`Recording.open` for the commands: they print one clear line per problem, so the
+    reader's log warnings (which would repeat it) go nowhere."""
     logging.getLogger("castsim.recorder").addHandler(logging.NullHandler())
     return Recording.open(path, run=run)
 
@@ -98,7 +102,7 @@ def problem(rec: Recording, command: str) -> str | None:
                 f"castsim recording; give castsim {command} the recording it was made from")
     if rec.recovery is not None:
         why = "damaged" if rec.recovery.damaged else "not finalized (recorder killed, or its disk full)"
-        return (f"{p} is {why}: {rec.recovery.describe()}; `castsim recover {p} FIXED.mcap` writes "
+        return (f"{p} is {why}: {rec.recovery.describe()}; `castsim recover {p} -o FIXED.mcap` writes "
                 f"its intact messages to a finalized copy")
     if rec.message_count == 0:
         return f"{p} holds no messages ({len(rec.keys())} channels, all empty)"
@@ -132,7 +136,7 @@ def _failure_note(command: str, rec: Recording) -> None:
 
 def inspect_handler(args: argparse.Namespace) -> int:
     try:
-        rec = _open(args.file)
+        rec = open_recording(args.file)
     except RecorderError as exc:
         say(f"castsim inspect: {exc}", file=sys.stderr)
         return 1
@@ -169,7 +173,7 @@ def plot_handler(args: argparse.Namespace) -> int:
         return 1
     try:
         times = parse_times(args.times) if args.times else None
-        rec = _open(args.file)
+        rec = open_recording(args.file)
         why = problem(rec, "plot")
         if why is not None:
             raise RecorderError(why)
@@ -180,83 +184,6 @@ def plot_handler(args: argparse.Namespace) -> int:
         return 1
     say(f"wrote {path}")
     return 0
-
-
-EXTRA_ROWS = (("duration", "recorded span", "s"), ("mean_iterations", "coupling iterations / window (mean)", ""))
-"""compare's rows after the cast's metrics: of `castsim.views.analysis.cast_figures`."""
-
-
-def _compare_rows() -> list[tuple[str, str, str]]:
-    """The table's rows: (metric key, label, unit) — `castsim.services.analysis.metrics.METRICS`,
-    then `EXTRA_ROWS`."""
-    from castsim.services.analysis.metrics import METRICS
-
-    return [(m.name, m.label, m.unit) for m in METRICS] + list(EXTRA_ROWS)
-
-
-def _compare_values(rec: Recording) -> dict[str, float]:
-    """The metrics of one recording (`recording_metrics`, NaN for what it lacks), and
-    the `EXTRA_ROWS` figures."""
-    from castsim.services.analysis.metrics import recording_metrics
-
-    from .analysis import cast_figures
-
-    figs = cast_figures(rec).as_dict()
-    try:
-        values = recording_metrics(rec)
-    except (RecorderError, ValueError, IndexError, ArithmeticError) as exc:  # a failed run's fragment, odd times
-        logging.getLogger(__name__).debug("%s: metrics: %s", rec.path, exc)
-        values = {}
-    return {**{k: math.nan for k, _, _ in _compare_rows()}, **values,
-            **{k: figs[k] for k, _, _ in EXTRA_ROWS}}
-
-
-def _relative(v: float, ref: float) -> str:
-    # no percentage against a reference at rounding level (a rigid rod's dip is 1e-17 m)
-    if not (math.isfinite(v) and math.isfinite(ref)) or abs(ref) <= 1e-9 * max(abs(v), 1e-300):
-        return ""
-    return f" ({100.0 * (v - ref) / abs(ref):+.1f}%)"
-
-
-def format_compare(labels: list[str], figs: list[dict[str, float]],
-                   rows: list[tuple[str, str, str]] | None = None,
-                   failed: list[bool] | None = None) -> str:
-    """Markdown table: one row per metric, one column per recording; from the second
-    column on, each value with its relative change against the first (``+4.2%``). A
-    failed run's column heading says FAILED; a metric no run has is left out."""
-    rows = rows if rows is not None else _compare_rows()
-    failed = failed or [False] * len(labels)
-    heads = [f"{lab} (FAILED)" if bad and "(FAILED)" not in lab else lab for lab, bad in zip(labels, failed)]
-    cells: list[tuple[str, list[str]]] = []
-    for key, label, unit in rows:
-        vals = [f.get(key, math.nan) for f in figs]
-        if all(not math.isfinite(v) for v in vals):
-            continue
-        name = f"{label} ({unit})" if unit else label
-        texts = [f"{vals[0]:.4g}" if math.isfinite(vals[0]) else "-"]
-        # the change against the first run; none for a failed run (its metrics cover a part)
-        texts += [(f"{v:.4g}" + ("" if bad or failed[0] else _relative(v, vals[0]))) if math.isfinite(v) else "-"
-                  for v, bad in zip(vals[1:], failed[1:])]
-        cells.append((name, texts))
-    if any(failed):
-        cells.insert(0, ("run", ["FAILED" if bad else "completed" for bad in failed]))
-    w = max([len(n) for n, _ in cells] + [len("metric")])
-    cws = [max([12, len(h)] + [len(t[i]) for _, t in cells]) for i, h in enumerate(heads)]
-    out = [f"| {'metric':<{w}} | " + " | ".join(f"{h:>{cw}}" for h, cw in zip(heads, cws)) + " |",
-           "|" + "-" * (w + 2) + "|" + "|".join("-" * (cw + 1) + ":" for cw in cws) + "|"]
-    for name, texts in cells:
-        out.append(f"| {name:<{w}} | " + " | ".join(f"{t:>{cw}}" for t, cw in zip(texts, cws)) + " |")
-    return "\n".join(out)
-
-
-def _split_labels(text: str, n: int) -> list[str]:
-    labels = [s.strip() for s in text.split(",")]
-    if len(labels) != n or not all(labels):
-        raise ValueError(f"--labels: {len(labels)} label{'s' if len(labels) != 1 else ''} for {n} "
-                         f"recordings (give one non-empty label per recording, comma-separated)")
-    if len(set(labels)) != n:
-        raise ValueError(f"--labels: labels must differ ({text!r})")
-    return labels
 
 
 def compare_problem(rec: Recording) -> str | None:
@@ -294,12 +221,12 @@ def compare_handler(args: argparse.Namespace) -> int:
             say(f"castsim compare: error: {exc}", file=sys.stderr)
             return 2
     try:
-        given = _split_labels(args.labels, len(files)) if args.labels is not None else None
+        given = split_labels(args.labels, len(files)) if args.labels is not None else None
     except ValueError as exc:
         say(f"castsim compare: error: {exc}", file=sys.stderr)
         return 2
     try:
-        recs = [_open(f) for f in files]
+        recs = [open_recording(f) for f in files]
         for r in recs:
             why = compare_problem(r)
             if why is not None:
@@ -317,7 +244,7 @@ def compare_handler(args: argparse.Namespace) -> int:
     marked = [f"{lab} (FAILED)" if bad else lab for lab, bad in zip(labels, failed)]
     for r in recs:
         _failure_note("compare", r)
-    figs = [_compare_values(r) for r in recs]
+    figs = [compare_values(r) for r in recs]
     if args.json:
         from .scenario_diff import format_value
 
@@ -345,14 +272,15 @@ def compare_handler(args: argparse.Namespace) -> int:
 
 
 def _refuse_copy_out(command: str, args: argparse.Namespace) -> int:
-    """2 (the reason printed) when OUT.mcap may not be written — IN.mcap itself, or refused by
-    `check_output` — else 0."""
+    """2 (the reason printed) when OUT.mcap may not be written —
+    IN.mcap itself, or refused by `check_output` — else 0."""
+    outputs(args)
     src, out = Path(args.file), Path(args.out)
     if src.exists() and out.exists() and src.samefile(out):
-        say(f"castsim {command}: error: OUT.mcap must differ from IN.mcap ({out})", file=sys.stderr)
+        say(f"castsim {command}: error: --out must differ from IN.mcap ({out})", file=sys.stderr)
         return 2
     try:
-        check_output(args.out, force=args.force, flag="OUT.mcap")
+        check_output(args.out, force=args.force, flag="--out")
     except OutputRefused as exc:
         say(f"castsim {command}: error: {exc}", file=sys.stderr)
         return 2
@@ -375,7 +303,7 @@ def export_foxglove_handler(args: argparse.Namespace) -> int:
             say(f"castsim export-foxglove: error: {exc}", file=sys.stderr)
             return 2
     try:
-        rec = _open(args.file, run=args.run)
+        rec = open_recording(args.file, run=args.run)
         why = problem(rec, "export-foxglove")
         if why is not None:
             raise RecorderError(why)
@@ -410,7 +338,7 @@ def animate_handler(args: argparse.Namespace) -> int:
         say(f"castsim animate: error: {exc}", file=sys.stderr)
         return 2
     try:
-        rec = _open(args.file)
+        rec = open_recording(args.file)
         why = problem(rec, "animate")
         if why is not None:
             raise RecorderError(why)
@@ -424,7 +352,7 @@ def animate_handler(args: argparse.Namespace) -> int:
         from .plots import run_title
 
         path, n = animate(rec, out, fps=args.fps, every=args.every, dpi=args.dpi, title=run_title(rec),
-                          progress=progress)
+                          progress=progress, follow=args.follow, zoom=args.zoom)
     except (RecorderError, AnimateError) as exc:
         say(f"castsim animate: error: {exc}", file=sys.stderr)
         return 1
@@ -435,8 +363,9 @@ def animate_handler(args: argparse.Namespace) -> int:
 def export_csv_handler(args: argparse.Namespace) -> int:
     from .export_csv import check_targets, export_csv
 
+    outputs(args)
     try:
-        rec = _open(args.file, run=args.run)
+        rec = open_recording(args.file, run=args.run)
         why = problem(rec, "export-csv")
         if why is not None:
             raise RecorderError(why)
@@ -522,7 +451,7 @@ def _add_compare(subparsers: Any) -> None:
         description="Compare two or more recordings: the keys in which their scenarios differ "
                     "(printed first; each run is labelled by its differing values, or by file "
                     "name when the scenarios are the same), a table of the cast's metrics (one "
-                    "column per recording, with the change relative to the first) and, with --out, an "
+                    "column per recording, with the change against the first: relative, a time's in ms) and, with --out, an "
                     "overlay figure. A recording of a failed run is shown, marked FAILED. With "
                     "--ensemble N the FILEs are scenarios, each cast under the same N input sets: "
                     "bands, paired differences and verdicts.")
@@ -554,26 +483,20 @@ def _add_export_foxglove(subparsers: Any) -> None:
                     "y up -> Foxglove x, z) and numeric series for the Plot panel "
                     "(e.g. /castsim/rod/tip.vel.x). Log time = sim time.")
     p.add_argument("file", metavar="IN.mcap")
-    p.add_argument("out", metavar="OUT.mcap")
+    add_output(p, "OUT.mcap", "the Foxglove MCAP to write (required; the older positional OUT.mcap "
+                              "still works, deprecated)")
     p.add_argument("--every", type=_positive_int, default=1, metavar="N",
                    help="keep every Nth shape snapshot in the scene (default 1: all)")
     p.add_argument("--run", default=None, help="run id of a multi-run recording")
     p.add_argument("--layout", default=None, metavar="LAYOUT.json",
                    help="where to write the Foxglove layout (3D scene, line speeds, tip force; "
-                        "default: OUT.layout.json next to OUT.mcap)")
+                        "default: OUT.layout.json next to --out)")
     p.add_argument("--no-layout", action="store_true", help="write no layout file")
     _add_force(p)
     p.set_defaults(func=guarded("export-foxglove", export_foxglove_handler))
 
 
-def _fps(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and 0 < v <= 120):
-        raise argparse.ArgumentTypeError(f"{text} must be in (0, 120] frames/s")
-    return v
+_fps = float_in(0.0, 120.0, "frames/s")
 
 
 def _dpi(text: str) -> int:
@@ -587,7 +510,8 @@ def _add_animate(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "animate", help="animate a recorded cast to GIF or MP4 (rod, line, time stamp, fly trail)",
         description="Animate a recording: the rod and line of each recorded shape snapshot at equal "
-                    "aspect in fixed axes, the sim time, the fly's trail. MP4 needs ffmpeg on PATH; "
+                    "aspect, the sim time, the fly's trail and the ground (environment.ground of the recorded "
+                    "scenario), in fixed axes or following the loop (--follow loop), magnified by --zoom. MP4 needs ffmpeg on PATH; "
                     "GIF is written with Pillow (a matplotlib dependency). Frames: one per line "
                     "snapshot, every Nth with --every.")
     p.add_argument("file", metavar="FILE.mcap")
@@ -598,6 +522,12 @@ def _add_animate(subparsers: Any) -> None:
                    help="use every Nth recorded snapshot as a frame (default 1: all)")
     p.add_argument("--dpi", type=_dpi, default=80, help="resolution, dots per inch of a 10-inch-wide frame "
                                                         "(default 80: 800 px wide)")
+    p.add_argument("--follow", choices=("none", "loop"), default="none",
+                   help="none (default): fixed axes over the whole cast, the ground in view; loop: axes that "
+                        "follow the line's front each frame (the nodes within 2 m behind it, as castsim view's "
+                        "loop panel)")
+    p.add_argument("--zoom", type=float_in(0.0, 100.0, "times"), default=1.0, metavar="Z",
+                   help="magnify the view Z times about its centre (default 1; in (0, 100]: below 1 zooms out)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress line")
     _add_force(p)
     p.set_defaults(func=guarded("animate", animate_handler))
@@ -606,12 +536,13 @@ def _add_animate(subparsers: Any) -> None:
 def _add_export_csv(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "export-csv", help="write a recording's tip, tip force, line diagnostics and shapes as tidy CSV",
-        description="Write tidy CSV files into DIR (created when missing): tip.csv, tip_force.csv, "
+        description="Write tidy CSV files into -o DIR (created when missing): tip.csv, tip_force.csv, "
                     "line_diagnostics.csv, status.csv, rod_shape.csv, line_shape.csv (shapes in long "
                     "format: t_s, window, node, x_m, y_m). One header row, SI units in the column "
                     "names, committed windows only. Existing files are refused without -f.")
     p.add_argument("file", metavar="FILE.mcap")
-    p.add_argument("dir", metavar="DIR")
+    add_output(p, "DIR", "the directory to write the CSV files into (required; created when missing; the "
+                         "older positional DIR still works, deprecated)", dest="dir", directory=True)
     p.add_argument("--run", default=None, help="run id of a multi-run recording")
     _add_force(p)
     p.set_defaults(func=guarded("export-csv", export_csv_handler))
@@ -624,7 +555,8 @@ def _add_recover(subparsers: Any) -> None:
                     "a finalized copy of every complete chunk's messages, channels, schemas "
                     "and metadata. Exit 0 when something was recovered, 1 when nothing.")
     p.add_argument("file", metavar="IN.mcap")
-    p.add_argument("out", metavar="OUT.mcap")
+    add_output(p, "OUT.mcap", "the finalized copy to write (required; the older positional OUT.mcap "
+                              "still works, deprecated)")
     p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
                    help="chunk compression of the copy (default zstd)")
     _add_force(p)

@@ -3,14 +3,15 @@
 The page holds plotly.js itself (no CDN: it opens with the network off) and:
 
 - the cast: rod and line of every recording on one time slider (Plotly frames, play/pause),
-  at equal aspect in fixed axes, one colour per recording, labelled by file (and scenario);
+  at equal aspect in fixed axes, one colour per recording, labelled by file (and scenario),
+  with the ground (``environment.ground`` of each recorded scenario) as a line in both cast panels;
 - following the loop: the same frames in axes that follow the line's front, the box around
   the nodes less than `FOLLOW_BEHIND` m behind each line's forward-most node;
 - speeds against time: the rod tip's (every rod sub-step sample) and the fly's (the line's
   free end at window ends), with a marker of the slider's time, and measured points when
   given (`MeasuredPoint`: by default the measured Cast #1's for a ``cast1`` recording,
   `cast1_points`);
-- the metrics table: `castsim compare`'s rows and values (`castsim.views.cli`), headed by
+- the metrics table: `castsim compare`'s rows and values (`castsim.views.compare_table`), headed by
   how each run ended and whether its metrics are converged
   (`castsim.services.analysis.converge.resolution_note` of the recorded scenario).
 
@@ -29,6 +30,11 @@ import numpy as np
 
 from castsim.errors import SetupError
 from castsim.recorder.reader import Recording
+from castsim.services.scenario_model import GROUND
+
+from .framing import FOLLOW_BEHIND, follow_box, recorded_ground
+from .framing import bounds as _bounds
+from .scenario_diff import parse_scenario
 
 __all__ = ["FPS", "MAX_FRAMES", "FOLLOW_BEHIND", "MeasuredPoint", "CastData", "cast_data", "cast1_points",
            "frame_times", "build_figure", "write_html", "require_plotly"]
@@ -37,12 +43,6 @@ FPS = 30.0
 """Default frames per simulated second (a 1 s cast: 30 frames)."""
 MAX_FRAMES = 3000
 """Most frames one page holds (bounds its size; refused beyond, naming --fps)."""
-FOLLOW_BEHIND = 2.0
-"""m: the follow view shows the line nodes less than this behind the line's front."""
-FOLLOW_MIN_SIDE = 1.0
-"""m: smallest side of the follow view's box (a straight line's front is one node)."""
-
-
 def require_plotly() -> Any:
     """The plotly package; `SetupError` naming the extra when it is not installed."""
     try:
@@ -81,6 +81,7 @@ class CastData:
     status: str
     convergence: str
     measured: list[MeasuredPoint] = field(default_factory=list)
+    ground: float = GROUND   # m: environment.ground of the recorded scenario (`framing.recorded_ground`)
 
 
 def _empty_shapes() -> tuple[np.ndarray, np.ndarray]:
@@ -179,9 +180,9 @@ def cast_data(rec: Recording, label: str,
               measured: Callable[[Recording], list[MeasuredPoint]] = cast1_points) -> CastData:
     """The page's data of one recording; ``measured(rec)``: its measured points ([] for none).
     The label, the ending and the notes (from the file) are shown as plain text (`page_text`)."""
-    from .cli import _compare_values  # compare's table: the same metrics, the same reading
+    from .compare_table import compare_values  # compare's table: the same metrics, the same reading
 
-    values = _compare_values(rec)
+    values = compare_values(rec)
     line_t, line_pos = _shapes(rec, "line")
     rod_t, rod_pos = _shapes(rec, "rod")
     tip_t, tip_speed = _tip_speed(rec)
@@ -189,7 +190,7 @@ def cast_data(rec: Recording, label: str,
     return CastData(label=page_text(label), line_t=line_t, line_pos=line_pos, rod_t=rod_t, rod_pos=rod_pos,
                     tip_t=tip_t, tip_speed=tip_speed, fly_t=fly_t, fly_speed=fly_speed, values=values,
                     status=page_text(run_status(rec, values)), convergence=page_text(convergence_note(rec)),
-                    measured=list(measured(rec)))
+                    measured=list(measured(rec)), ground=recorded_ground(parse_scenario(rec.scenario_toml)))
 
 
 def frame_times(casts: Sequence[CastData], fps: float) -> np.ndarray:
@@ -218,28 +219,6 @@ def _xy(pos: np.ndarray, ts: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarr
     return p[:, 0], p[:, 1]
 
 
-def _bounds(points: list[np.ndarray], pad: float, min_side: float | None = None) -> tuple[list[float], list[float]]:
-    """x and y ranges around ``points`` (each (k, 2)), each padded by ``pad`` of the larger
-    side; a square of at least ``min_side`` m when that is given."""
-    allp = np.concatenate([p.reshape(-1, 2) for p in points if p.size]) if any(p.size for p in points) else np.zeros((1, 2))
-    allp = allp[np.isfinite(allp).all(axis=1)]
-    if not len(allp):
-        allp = np.zeros((1, 2))
-    lo, hi = allp.min(axis=0), allp.max(axis=0)
-    side = max(float((hi - lo).max()), min_side or 0.0, 1e-3)
-    mid = (lo + hi) / 2
-    half = np.full(2, side / 2) if min_side is not None else (hi - lo) / 2
-    half = half + pad * side
-    return [float(mid[0] - half[0]), float(mid[0] + half[0])], [float(mid[1] - half[1]), float(mid[1] + half[1])]
-
-
-def follow_box(lines: list[np.ndarray]) -> tuple[list[float], list[float]]:
-    """The follow view's ranges for one frame: the nodes of each line (n, 2) within
-    `FOLLOW_BEHIND` m behind its forward-most node, a square of at least `FOLLOW_MIN_SIDE` m."""
-    near = [p[p[:, 0] >= p[:, 0].max() - FOLLOW_BEHIND] for p in lines if len(p)]
-    return _bounds(near, 0.08, FOLLOW_MIN_SIDE)
-
-
 def _colour(i: int) -> str:
     from plotly.colors import qualitative
 
@@ -253,10 +232,10 @@ def _fmt(v: float) -> str:
 def metrics_table(casts: Sequence[CastData]) -> tuple[list[str], list[list[str]]]:
     """(header, columns) of the metrics table: the run's ending, whether its metrics are
     converged, then compare's rows (a metric no run has is left out), label with unit."""
-    from .cli import _compare_rows
+    from .compare_table import compare_rows
 
     names, cols = ["run", "metrics"], [[c.status, c.convergence] for c in casts]
-    for key, label, unit in _compare_rows():
+    for key, label, unit in compare_rows():
         vals = [c.values.get(key, math.nan) for c in casts]
         if not any(math.isfinite(v) for v in vals):
             continue
@@ -309,7 +288,11 @@ def build_figure(casts: Sequence[CastData], fps: float = FPS):
     header, columns = metrics_table(casts)
     fig.add_trace(go.Table(header=dict(values=header, align="left"), cells=dict(values=columns, align="left"),
                            columnwidth=[2] + [3] * len(casts)), row=3, col=1)
-    xr, yr = _bounds([c.line_pos for c in casts] + [c.rod_pos for c in casts], 0.03)
+    grounds = sorted({c.ground for c in casts})
+    for g, panel in ((g, panel) for g in grounds for panel in (1, 2)):  # both cast panels; the fixed one holds it
+        fig.add_hline(y=g, line=dict(color="olivedrab", width=1.5), row=1, col=panel, name="ground")
+    xr, yr = _bounds([c.line_pos for c in casts] + [c.rod_pos for c in casts]
+                     + [np.array([[0.0, g] for g in grounds])], 0.03)
     fig.update_xaxes(range=xr, row=1, col=1, title_text="x (m, forward)")
     fig.update_yaxes(range=yr, row=1, col=1, scaleanchor="x", scaleratio=1, title_text="y (m, up)")
     fig.update_yaxes(scaleanchor="x2", scaleratio=1, row=1, col=2)

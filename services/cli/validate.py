@@ -53,7 +53,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="turn the report into pass/fail (exit 1 when a check fails); given keys replace "
                         "the issue's goals (below), bare --tolerance keeps them")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
-    p.add_argument("--plot", "-o", dest="plot", default=None, metavar="FILE",
+    p.add_argument("--plot", "-o", "--out", dest="plot", default=None, metavar="FILE",
                    help="write the figure (measured points over the simulated tip speed, chord, butt angle)")
     p.add_argument("-f", "--force", action="store_true", help="overwrite the --plot file")
     p.add_argument("--chord-base", type=_non_negative, default=CHORD_BASE_S, metavar="M",
@@ -90,7 +90,7 @@ def _validate(args: argparse.Namespace) -> int:
     from castsim.services.analysis import events as evs
     from castsim.services.analysis import validate as va
     from castsim.services.analysis.summary import json_safe, print_failure
-    from castsim.views.cli import _open, check_image, problem, say
+    from castsim.views.cli import check_image, open_recording, problem, say
 
     def fail(message: str, code: int) -> int:
         print_failure("validate", message, as_json=args.json)
@@ -99,7 +99,7 @@ def _validate(args: argparse.Namespace) -> int:
     try:
         if args.plot is not None:
             check_image(args.plot, args.force, flag="--plot")
-        rec = _open(args.file)
+        rec = open_recording(args.file)
         why = problem(rec, "validate")
         if why is not None:
             return fail(why, 2)
