@@ -188,7 +188,7 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=_grouped_commands(),
         description="Co-simulation of a fly cast: FE rod + fly line (a chain of cylinders with\n"
                     "drag, bending stiffness, leader and fly) over Eclipse Zenoh, recorded to MCAP.\n"
-                    "`castsim run` runs the paper's flexible cast with the converged line;\n"
+                    "`castsim run` runs the paper's flexible cast with the converged, physically damped line;\n"
                     "`castsim COMMAND --help` tells more of each command. A command that writes\n"
                     "a file takes it as -o/--out FILE (one that writes a directory: -o/--out-dir DIR).")
     parser.add_argument("--version", action=_VersionAction)

@@ -7,24 +7,6 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 INTERNAL = re.compile(r"\bissues? #?\d+|\bsessions? \d+|\bitems? \d+\b", re.I)
-#: sections another branch is rewriting now, checked once it lands (test_pending_is_still_pending):
-#: README.md's "Design a rod" walk-through and its "(VERB: issue N item M)" markers
-PENDING = {("README.md", "## Design a rod")}
-
-
-def _section(text: str, heading: str) -> str:
-    start = text.index(heading + "\n")
-    end = text.find("\n## ", start + 1)
-    return text[start:] if end < 0 else text[start:end]
-
-
-def _text(path: Path) -> str:
-    """The file, less its PENDING sections."""
-    text = path.read_text(encoding="utf-8")
-    for doc, heading in PENDING:
-        if path == REPO / doc:
-            text = text.replace(_section(text, heading), "")
-    return text
 
 
 def _docs() -> list[Path]:
@@ -33,7 +15,7 @@ def _docs() -> list[Path]:
 
 def test_no_internal_issue_references_in_the_docs():
     found = [f"{p.relative_to(REPO)}:{n}: {m.group(0)!r}" for p in _docs()
-             for n, line in enumerate(_text(p).splitlines(), 1) for m in INTERNAL.finditer(line)]
+             for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1) for m in INTERNAL.finditer(line)]
     assert not found, "internal references in user docs: " + "; ".join(found)
 
 
@@ -41,13 +23,6 @@ def test_the_pattern_finds_what_it_must():
     for text in ("(rod-info: issue 14 item 1)", "Targets of issue 22", "report (session 3,", "kernels (item 1)"):
         assert INTERNAL.search(text), text
     assert not INTERNAL.search("an issue of 14 grains, item: 3 mm, 3 sessions")
-
-
-def test_pending_is_still_pending():
-    """An exempted section that no longer needs it: drop it from PENDING."""
-    for doc, heading in PENDING:
-        assert INTERNAL.search(_section((REPO / doc).read_text(encoding="utf-8"), heading)), \
-            f"{doc} {heading!r} has no internal references any more: remove it from PENDING"
 
 
 def test_the_readme_is_short_and_in_its_order():
