@@ -2,10 +2,9 @@
 in one fresh folder (each command through ``sh -c`` with this environment's ``castsim``
 on PATH, the shipped ``examples/designer`` copied in), and leave what they promise.
 
-The walk-through as shown (``--ensemble 8``: two minutes or more of casts) is
-`test_design_a_rod_walkthrough_as_shown`, run only with ``-m walkthrough`` (README, "Design a
-rod"); the default suite runs the same commands with two input sets and ``--json``
-(`test_design_a_rod_runs_with_two_input_sets`).
+The walk-through runs as shown (``--ensemble 8``: 16 casts, about a minute on a quiet 2-core
+machine) in the default suite, `test_design_a_rod_walkthrough_as_shown`; ``-m walkthrough``
+selects it alone.
 """
 from __future__ import annotations
 
@@ -22,7 +21,6 @@ from pathlib import Path
 import pytest
 
 from castsim.recorder.reader import Recording
-from castsim.services.analysis.metrics import METRICS
 from castsim.services.sweep.table import read_csv
 
 REPO = Path(__file__).resolve().parents[2]
@@ -87,34 +85,10 @@ def test_the_stiff_tip_differs_only_in_its_tip_top_diameter():
     assert doc["ok"] and doc["scenario"] == BASE and doc["levels"] == 3
 
 
-def test_design_a_rod_runs_with_two_input_sets(tmp_path):
-    """The walk-through's commands as shown, but the ensemble with 2 input sets and --json:
-    every metric has each design's band and a paired difference with a band and a verdict."""
-    cmds = _walkthrough(tmp_path)
-    cmds[-1] = cmds[-1].replace("--ensemble 8 ", "--ensemble 2 ") + " --json"
-    runs = _run(cmds, tmp_path)
-    _check_first_three(runs, tmp_path)
-    doc = json.loads(runs[-1][2])
-    assert doc["ok"] and doc["labels"] == [BASE, STIFF] and doc["sampling"]["n"] == 2
-    assert "converge" in doc["numerical"]["how"]
-    names = [m.name for m in METRICS if m.name in doc["metrics"]]
-    assert {"fly_speed_10ms", "loop_height", "tip_speed_peak", "turnover_time"} <= set(names)
-    for name in names:
-        for lab in (BASE, STIFF):
-            b = doc["metrics"][name][lab]
-            assert b["lo"] <= b["median"] <= b["hi"], (name, lab, b)
-        d = doc["differences"][name][STIFF]
-        assert d["lo"] <= d["median"] <= d["hi"] and d["verdict"] in VERDICTS, (name, d)
-        assert d["error"] is not None and d["error"] > 0, (name, d)
-    assert (tmp_path / "stiff-tip.png").read_bytes()[:4] == b"\x89PNG"
-
-
 @pytest.mark.walkthrough
-def test_design_a_rod_walkthrough_as_shown(tmp_path, request):
+def test_design_a_rod_walkthrough_as_shown(tmp_path):
     """The walk-through exactly as shown, in under 5 minutes of commands; the printed table
     gives every metric a band per design and a paired difference with a band and a verdict."""
-    if "walkthrough" not in (request.config.getoption("markexpr") or ""):
-        pytest.skip("the whole walk-through (8 input sets, minutes of casts) runs with -m walkthrough")
     runs = _run(_walkthrough(tmp_path), tmp_path)
     for cmd, wall, _ in runs:
         print(f"{wall:7.1f} s  {cmd}")
