@@ -385,4 +385,5 @@ class FlyLineAdapter(SolverAdapter):
         return {"t": self.state.t, "work_tip": self.state.work_tip,
                 "work_air": self.state.work_air, "work_bend": self.state.work_bend,
                 "rk4_steps_split": self.line.n_split,
+                "newton_halved": self.line.n_halved, "newton_rescued": self.line.n_rescued,
                 "finite": bool(math.isfinite(self.state.work_tip))}

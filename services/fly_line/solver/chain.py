@@ -33,7 +33,8 @@ class FlyLine(LineModel):
     (the chain's mass matrix with the bending springs and dampers, M + hγ C + (hγ)² K,
     factored once per step) and iterates out the rest; it stops when the stage residual
     max(|r_φ|, dt |r_φ̇|) ≤ ``newton_tol`` rad, and a step whose iteration does not
-    converge in ``newton_max_iter`` is halved (up to 6 times, then LineError).
+    converge in ``newton_max_iter`` is halved (up to 6 times, then once more
+    with the "full" Newton matrix, then LineError).
     ``newton_matrix``: "bending" (default: mass matrix, springs and dampers only, a
     Cholesky per step) or "full" (adds the gravity, tip-acceleration, centripetal and
     inertial-coupling derivatives, see `linearization`; an LU per step and one extra
@@ -97,6 +98,7 @@ class FlyLine(LineModel):
         self.newton_matrix = newton_matrix
         self.n_newton = 0  # Newton iterations of the implicit integrators so far
         self.n_halved = 0  # implicit steps halved because Newton did not converge
+        self.n_rescued = 0  # of those at the last halving, steps the full Newton matrix ran (Dirk._rescue)
         self.n_steps = 0  # RK4 steps of dt (or shortened) planned so far, before any split
         self.n_split = 0  # of those, split at the tip's knots (see tip_tol)
         super().__init__(params, method)

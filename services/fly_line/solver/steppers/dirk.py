@@ -31,6 +31,10 @@ TABLEAUX = {
 }
 
 
+#: The last resort's iteration cap, in multiples of newton_max_iter (`Dirk._rescue`).
+RESCUE_ITER = 4
+
+
 class Dirk:
     """Steps of ``dt`` (s) with the tableau ``integrator`` (a key of `TABLEAUX`); each stage
     by Newton to ``newton_tol`` rad in at most ``newton_max_iter`` iterations, with the
@@ -43,6 +47,7 @@ class Dirk:
         self.newton_tol = newton_tol
         self.newton_max_iter = newton_max_iter
         self.newton_matrix = newton_matrix
+        self.rescue = True  # False: a step failing after 6 halvings raises, as before `_rescue`
         self._tab = _tableau(integrator)  # the C kernels' form, made once
 
     def advance(self, line: LineSystem, state: LineState, t_end: float, tip: TipMotion, on_step=None) -> LineState:
@@ -121,19 +126,39 @@ class Dirk:
             return self._step(line, y, works, t, h, tip, depth, carry)
         n = line.n
         if depth >= 6 or not np.isfinite(y).all():
+            if depth >= 6 and np.isfinite(y).all():
+                out = self._rescue(line, y, works, t, h, tip)
+                if out is not None:
+                    return out
             Y = self._try(line, y, works, t, h, tip, failed_stage=True)
             if Y is not None and not np.isfinite(Y).all():
                 raise NonFiniteState(t + h, bad_element(Y[:n], Y[n:], y[n:]),
                                      "implicit stage became non-finite")
             raise LineError(f"implicit integrator ({self.integrator}): Newton did not converge at "
-                            f"t = {t:.6g} s after halving the step {depth} times (h = {h:.3g} s); "
-                            "raise newton_max_iter or reduce dt")
+                            f"t = {t:.6g} s after halving the step {depth} times (h = {h:.3g} s), "
+                            f"nor with the full Newton matrix in {RESCUE_ITER * self.newton_max_iter} "
+                            "iterations; raise newton_max_iter or reduce dt")
         line.n_halved += 1
         y, works = self._step(line, y, works, t, 0.5 * h, tip, depth + 1)
         return self._step(line, y, works, t + 0.5 * h, 0.5 * h, tip, depth + 1)
 
+    def _rescue(self, line: LineSystem, y: np.ndarray, works: np.ndarray, t: float, h: float, tip: TipMotion):
+        """The last resort of a step of h (s) that failed after 6 halvings: the same stages
+        to the same ``newton_tol`` by `_try` with the "full" Newton matrix and
+        `RESCUE_ITER` × ``newton_max_iter`` iterations: (y, works), counted in
+        ``line.n_rescued``, or None. A step that runs without it never comes here, so
+        it changes no cast that converged before (the halvings refine the step; more
+        iterations everywhere would not)."""
+        if not self.rescue:
+            return None
+        out = self._try(line, y, works, t, h, tip, full=True, itmax=RESCUE_ITER * self.newton_max_iter)
+        if out is not None:
+            line.n_rescued += 1
+        return out
+
     def _try(self, line: LineSystem, y: np.ndarray, works: np.ndarray, t: float, h: float, tip: TipMotion,
-             failed_stage: bool = False, carry: dict | None = None):
+             failed_stage: bool = False, carry: dict | None = None, full: bool = False,
+             itmax: int | None = None):
         """One step of h (the numpy reference): (y, works), or None when a stage's Newton
         iteration fails (``failed_stage``: then the failing stage's last iterate Y
         instead, None if every stage converged). ``carry`` (newton_matrix "bending"):
@@ -141,19 +166,21 @@ class Dirk:
         matrix, reused while h is its h to 1e-9, and its stage derivatives, from which
         the stage values are predicted (stage 0: the last one; stage i: the line through
         that and stage i − 1's, at t + c_i h); the iteration stops at the same residual.
-        `_chain_c.dirk_one` does the same."""
+        `_chain_c.dirk_one` does the same. ``full``: the "full" Newton matrix whatever
+        ``newton_matrix``; ``itmax``: the iteration cap instead of ``newton_max_iter``."""
         A, b, c = TABLEAUX[self.integrator]
         n = line.n
         g = A[0][0] * h  # hγ, the same on every stage's diagonal
         z = np.exp(1j * y[:n])
         cf = lu = k0 = None
-        if self.newton_matrix == "full" or failed_stage:
+        full = full or self.newton_matrix == "full"
+        if full or failed_stage:
             carry = None
         kp = None
         if carry:
             kp, hp, hf = carry["ks"], carry["h"], carry["hf"]
             cr = [sum(row) for row in A]  # c_i as dirk_one sums them
-        if self.newton_matrix == "full":
+        if full:
             v0, a0 = sample(tip, right_of(tip, t))
             try:
                 k0 = line.deriv(y, a0, v0)[0]
@@ -175,7 +202,7 @@ class Dirk:
                     raise NonFiniteState(t + h, bad_element(y[:n], y[n:]), "Newton matrix singular")
         ks: list[np.ndarray] = []
         pw: list[tuple[float, float, float]] = []
-        tol, itmax = self.newton_tol, self.newton_max_iter
+        tol, itmax = self.newton_tol, self.newton_max_iter if itmax is None else itmax
         for i in range(len(c)):
             v, a = sample(tip, t + c[i] * h)
             base = y.copy()

@@ -19,6 +19,7 @@ class LineSystem(Protocol):
     n_split: int  # RK4 steps split at the tip's knots
     n_newton: int  # Newton iterations of the implicit steppers
     n_halved: int  # implicit steps halved because Newton did not converge
+    n_rescued: int  # steps failing after 6 halvings that the full Newton matrix ran
 
     @property
     def n(self) -> int:

@@ -24,7 +24,7 @@ class Oscillators:
 
     def __init__(self, omega: np.ndarray) -> None:
         self.K = np.diag(omega**2)
-        self.n_rhs = self.n_steps = self.n_split = self.n_newton = self.n_halved = 0
+        self.n_rhs = self.n_steps = self.n_split = self.n_newton = self.n_halved = self.n_rescued = 0
 
     n = property(lambda self: self.K.shape[0])
     bending = property(lambda self: True)  # the springs K: the "bending" Newton matrix is then exact
