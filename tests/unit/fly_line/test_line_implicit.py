@@ -69,6 +69,7 @@ def test_runs_the_chain_without_bending_too():
 
 def test_newton_that_cannot_converge_halves_then_fails_with_a_clear_error():
     fl = FlyLine(bending_line(), integrator="sdirk2", dt=1e-3, newton_tol=1e-300, newton_max_iter=1)
+    fl._stepper.rescue = False  # the full Newton matrix reaches a zero residual here (test_line_rescue.py)
     with pytest.raises(LineError, match="Newton did not converge"):
         fl.advance(LineState.straight(20), 0.01, ROD)
     assert fl.n_halved >= 6

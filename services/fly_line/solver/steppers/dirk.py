@@ -31,8 +31,10 @@ TABLEAUX = {
 }
 
 
-#: The last resort's iteration cap, in multiples of newton_max_iter (`Dirk._rescue`).
+#: The last resort (`Dirk._rescue`): its iteration cap in multiples of newton_max_iter,
+#: and the halvings it may go on to (6 without it).
 RESCUE_ITER = 4
+RESCUE_DEPTH = 12
 
 
 class Dirk:
@@ -125,30 +127,31 @@ class Dirk:
             carry.clear()
             return self._step(line, y, works, t, h, tip, depth, carry)
         n = line.n
-        if depth >= 6 or not np.isfinite(y).all():
-            if depth >= 6 and np.isfinite(y).all():
-                out = self._rescue(line, y, works, t, h, tip)
-                if out is not None:
-                    return out
+        finite = bool(np.isfinite(y).all())
+        if depth >= 6 and finite:
+            out = self._rescue(line, y, works, t, h, tip)
+            if out is not None:
+                return out
+        if depth >= (RESCUE_DEPTH if self.rescue else 6) or not finite:
             Y = self._try(line, y, works, t, h, tip, failed_stage=True)
             if Y is not None and not np.isfinite(Y).all():
                 raise NonFiniteState(t + h, bad_element(Y[:n], Y[n:], y[n:]),
                                      "implicit stage became non-finite")
+            also = ", nor with the full Newton matrix" if self.rescue else ""
             raise LineError(f"implicit integrator ({self.integrator}): Newton did not converge at "
-                            f"t = {t:.6g} s after halving the step {depth} times (h = {h:.3g} s), "
-                            f"nor with the full Newton matrix in {RESCUE_ITER * self.newton_max_iter} "
-                            "iterations; raise newton_max_iter or reduce dt")
+                            f"t = {t:.6g} s after halving the step {depth} times (h = {h:.3g} s){also}; "
+                            "raise newton_max_iter or reduce dt")
         line.n_halved += 1
         y, works = self._step(line, y, works, t, 0.5 * h, tip, depth + 1)
         return self._step(line, y, works, t + 0.5 * h, 0.5 * h, tip, depth + 1)
 
     def _rescue(self, line: LineSystem, y: np.ndarray, works: np.ndarray, t: float, h: float, tip: TipMotion):
-        """The last resort of a step of h (s) that failed after 6 halvings: the same stages
-        to the same ``newton_tol`` by `_try` with the "full" Newton matrix and
+        """The last resort of a step of h (s) that failed after 6 or more halvings: the
+        same stages to the same ``newton_tol`` by `_try` with the "full" Newton matrix and
         `RESCUE_ITER` × ``newton_max_iter`` iterations: (y, works), counted in
-        ``line.n_rescued``, or None. A step that runs without it never comes here, so
-        it changes no cast that converged before (the halvings refine the step; more
-        iterations everywhere would not)."""
+        ``line.n_rescued``, or None (`_step` then halves on, to `RESCUE_DEPTH`). A step
+        that runs without it never comes here, so it changes no cast that ran before
+        (the halvings refine the step; more iterations everywhere would not)."""
         if not self.rescue:
             return None
         out = self._try(line, y, works, t, h, tip, full=True, itmax=RESCUE_ITER * self.newton_max_iter)
@@ -228,7 +231,8 @@ class Dirk:
                     failed = True
                     break
                 r = base + g * F - Y
-                err = max(float(np.abs(r[:n]).max()), h * float(np.abs(r[n:]).max()))
+                e1, e2 = float(np.abs(r[:n]).max()), h * float(np.abs(r[n:]).max())
+                err = max(e1, e2) if math.isfinite(e1 + e2) else math.inf  # max() would drop a NaN e2
                 if not math.isfinite(err) or it == itmax and err > tol:
                     failed = True
                     break
