@@ -319,7 +319,7 @@ class Coupling(Struct, **_TABLE):
 
 
 class ScenarioFile(Struct, **_TABLE):
-    """A castsim scenario: a cast in SI units (lengths may carry units), README "Scenario files"."""
+    """A castsim scenario: a cast in SI units (lengths may carry units), docs/README-scenarios.md."""
 
     run: Run
     drive: Drive

@@ -6,7 +6,7 @@ import re
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
-INTERNAL = re.compile(r"\bissues? #?\d+|\bsessions? \d+|\bitems? \d+\b", re.I)
+INTERNAL = re.compile(r"\bissues?\s+#?\d+|\bsessions?\s+\d+|\bitems?\s+\d+\b", re.I)  # \s: across a line break too
 
 
 def _docs() -> list[Path]:
@@ -14,13 +14,16 @@ def _docs() -> list[Path]:
 
 
 def test_no_internal_issue_references_in_the_docs():
-    found = [f"{p.relative_to(REPO)}:{n}: {m.group(0)!r}" for p in _docs()
-             for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1) for m in INTERNAL.finditer(line)]
+    found = []
+    for p in _docs():   # the whole text: a reference may break across lines
+        text = p.read_text(encoding="utf-8")
+        found += [f"{p.relative_to(REPO)}:{text.count(chr(10), 0, m.start()) + 1}: {m.group(0)!r}"
+                  for m in INTERNAL.finditer(text)]
     assert not found, "internal references in user docs: " + "; ".join(found)
 
 
 def test_the_pattern_finds_what_it_must():
-    for text in ("(rod-info: issue 14 item 1)", "Targets of issue 22", "report (session 3,", "kernels (item 1)"):
+    for text in ("(rod-info: issue 14 item 1)", "Targets of issue 22", "report (session 3,", "kernels (item 1)", "the default until issue\n21"):
         assert INTERNAL.search(text), text
     assert not INTERNAL.search("an issue of 14 grains, item: 3 mm, 3 sessions")
 
