@@ -40,6 +40,7 @@ from __future__ import annotations
 import argparse
 import collections
 import contextlib
+import faulthandler
 import logging
 import math
 import queue
@@ -62,6 +63,7 @@ from castsim.protocol.session import (
 )
 
 from castsim.services.argtypes import byte_size, env_byte_size
+from castsim.services.stop_grace import FINALIZE_GRACE, exit_if_stuck
 
 from . import provenance
 from .errors import RecorderError
@@ -581,9 +583,13 @@ def handler(args: argparse.Namespace) -> int:
         flush_interval=args.flush_interval if args.flush_interval > 0 else None,
         queue_bytes=queue_bytes,
     )
+    def on_signal(*_):
+        service.stop()
+        exit_if_stuck(FINALIZE_GRACE)   # finalized by then, or its threads' tracebacks in the log, exit 1
+
     previous = {}
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):  # SIGHUP: a closed terminal finalizes too
-        previous[sig] = signal.signal(sig, lambda *_: service.stop())
+        previous[sig] = signal.signal(sig, on_signal)
     try:
         return service.run()
     except RecorderError as exc:
@@ -600,6 +606,7 @@ def handler(args: argparse.Namespace) -> int:
     finally:
         for sig, h in previous.items():
             signal.signal(sig, h)
+        faulthandler.cancel_dump_traceback_later()
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:

@@ -77,6 +77,7 @@ from castsim.protocol.session import (
     ZenohSettings, add_zenoh_arguments, exit_now, open_session, run_from_args, settings_from_args,
 )
 from castsim.services.adapter import AdapterError, SolverAdapter
+from castsim.services.stop_grace import exit_if_stuck
 from castsim.services.tip_follow import TipFollower
 from castsim.services.inbox import (
     QUERY_OVERHEAD, Limits, RequestQueue, TipDropped, TipInbox, add_limit_arguments, limits_from_args,
@@ -87,7 +88,7 @@ __all__ = ["serve", "add_service_parser", "service_main", "ControlHandler", "sin
 _STOP = object()
 _NUDGE = object()  # a following line's wake-up: a tip has arrived (`tip_follow`)
 _SWITCH_INTERVAL = 2e-4  # s, GIL hand-over to zenoh's callback threads (see serve)
-STOP_GRACE = 10.0  # s after SIGINT/SIGTERM: a participant not ended by then exits 1 (_exit_if_stuck)
+STOP_GRACE = 10.0  # s after SIGINT/SIGTERM: a participant not ended by then exits 1 (exit_if_stuck)
 MAX_CREDIT = 100  # windows one Step may grant (Step.windows), told in the Configure Ack's info["max_windows"]
 
 
@@ -438,7 +439,7 @@ def serve(adapter: SolverAdapter, *, name: str, run: str, settings: ZenohSetting
         reason = signal.Signals(signum).name
         stop.set()
         work.stop(_STOP)
-        _exit_if_stuck(STOP_GRACE)
+        exit_if_stuck(STOP_GRACE)
 
     previous = {}
     if threading.current_thread() is threading.main_thread():
@@ -583,16 +584,6 @@ def serve(adapter: SolverAdapter, *, name: str, run: str, settings: ZenohSetting
         for sig, old in previous.items():
             signal.signal(sig, old)
         faulthandler.cancel_dump_traceback_later()
-
-
-def _exit_if_stuck(grace: float) -> None:
-    """After a stop signal: if the process has not ended ``grace`` s later (a zenoh call
-    that does not return, a solver call that runs on), write every thread's traceback to
-    stderr and exit 1 — from faulthandler's own thread, which needs no interpreter lock."""
-    try:
-        faulthandler.dump_traceback_later(grace, exit=True, file=sys.__stderr__)
-    except (AttributeError, ValueError, OSError):  # no usable stderr (an embedding host)
-        pass
 
 
 def _add_arguments(parser: argparse.ArgumentParser, name: str) -> None:

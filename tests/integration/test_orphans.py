@@ -1,6 +1,6 @@
 """No orphans: `castsim run` SIGKILLed (nothing of its own cleanup runs) in every phase —
 right after spawning, during start-up before the orchestrator runs the cast, and mid-run —
-takes every child along within a few seconds (Linux PR_SET_PDEATHSIG, SIGTERM), and the
+takes every child along (Linux PR_SET_PDEATHSIG: SIGKILL for rod and line, SIGTERM for the others; within `GONE_WITHIN`), and the
 recorder finalizes what it has on that SIGTERM. Real processes on loopback."""
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ import pytest
 
 from castsim.recorder.reader import Recording
 from castsim.services.process import PDEATHSIG
+from castsim.services.stop_grace import FINALIZE_GRACE
 from proc_helpers import exited
 
 pytestmark = [pytest.mark.timeout(180),
@@ -40,17 +41,34 @@ def _wait(cond, timeout: float, what: str) -> None:
         time.sleep(0.05)
 
 
-def _kill_and_check(p, pids: dict[str, int]) -> float:
+#: s the children get after the launcher's death: the recorder may take FINALIZE_GRACE to
+#: finalize on its SIGTERM (then it exits, or its watchdog ends it with its tracebacks logged)
+GONE_WITHIN = FINALIZE_GRACE + 5.0
+
+
+def _logs_of(logs: Path | None, names) -> str:
+    if logs is None:
+        return ""
+    out = []
+    for n in names:
+        try:
+            out.append(f"--- {n}.log\n" + (logs / f"{n}.log").read_text(errors="replace")[-3000:])
+        except OSError:
+            pass
+    return "\n".join(out)
+
+
+def _kill_and_check(p, pids: dict[str, int], logs: Path | None = None) -> float:
     for n, pid in pids.items():
         assert not exited(pid), f"the {n} died before the launcher was killed"
     os.kill(p.pid, signal.SIGKILL)  # the launcher alone: no handler, no finally runs
     p.wait(10)
     t0 = time.monotonic()
-    deadline = t0 + 8.0
+    deadline = t0 + GONE_WITHIN
     while any(not exited(pid) for pid in pids.values()) and time.monotonic() < deadline:
         time.sleep(0.05)
     alive = [n for n, pid in pids.items() if not exited(pid)]
-    assert not alive, f"{alive} outlived the SIGKILLed launcher"
+    assert not alive, f"{alive} outlived the SIGKILLed launcher\n{_logs_of(logs, alive)}"
     return time.monotonic() - t0
 
 
@@ -60,7 +78,7 @@ def test_sigkill_right_after_spawning(castsim, tmp_path):
     logs = tmp_path / "logs"
     p = castsim.start("run", "rigid-paper", "--duration", "30", "--logs", str(logs), "--out", "a.mcap")
     pids = _pids(logs, p)
-    _kill_and_check(p, pids)
+    _kill_and_check(p, pids, logs)
     if (tmp_path / "a.mcap").exists() and (tmp_path / "a.mcap").stat().st_size:
         rec = Recording.open(tmp_path / "a.mcap")
         assert rec.finalized or rec.recovery is not None
@@ -79,9 +97,9 @@ def test_sigkill_during_start_up_before_the_orchestrator_runs(castsim, tmp_path)
           "the recorder did not come up")
     time.sleep(1.0)  # the orchestrator is up too, waiting for the rod
     assert "window" not in (logs / "orchestrator.log").read_text(errors="replace")
-    _kill_and_check(p, pids)
+    _kill_and_check(p, pids, logs)
     rec = Recording.open(tmp_path / "b.mcap")
-    assert rec.finalized, rec.recovery
+    assert rec.finalized, f"{rec.recovery}\n{_logs_of(logs, ['recorder'])}"
 
 
 def test_sigkill_mid_run_finalizes_what_was_recorded(castsim, tmp_path):
@@ -90,9 +108,9 @@ def test_sigkill_mid_run_finalizes_what_was_recorded(castsim, tmp_path):
     p = castsim.start("run", "rigid-paper", "--duration", "30", "--logs", str(logs), "--out", str(out))
     pids = _pids(logs, p)
     _wait(lambda: out.exists() and out.stat().st_size > 20_000, 90, "the cast did not get under way")
-    _kill_and_check(p, pids)
+    _kill_and_check(p, pids, logs)
     rec = Recording.open(out)
-    assert rec.finalized, rec.recovery
+    assert rec.finalized, f"{rec.recovery}\n{_logs_of(logs, ['recorder'])}"
     assert len(rec.tip()["t"]) > 10  # what was recorded before the kill is in the file
 
 

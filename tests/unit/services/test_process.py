@@ -202,12 +202,12 @@ def test_a_child_given_sigkill_as_death_signal_dies_even_if_it_ignores_sigterm(t
 
 
 def test_a_participant_stuck_after_a_stop_signal_exits_1_with_its_tracebacks():
-    """`participant._exit_if_stuck`: a process whose stop does not complete within the grace
+    """`stop_grace.exit_if_stuck` (participants and the recorder): a process whose stop does not complete within the grace
     is ended from faulthandler's thread, exit 1, every thread's traceback on stderr."""
     script = textwrap.dedent("""
         import signal, sys, time
-        from castsim.services.participant import _exit_if_stuck
-        signal.signal(signal.SIGTERM, lambda *_: _exit_if_stuck(0.5))
+        from castsim.services.stop_grace import exit_if_stuck
+        signal.signal(signal.SIGTERM, lambda *_: exit_if_stuck(0.5))
         print("ready", flush=True)
         while True:  # a stop that never completes
             time.sleep(0.05)
