@@ -131,6 +131,7 @@ def compare(casts: Iterable[Cast | str | os.PathLike[str]], labels: Sequence[str
     cast is the reference: ``<metric>_change`` columns hold (v - v0) / |v0|, and a time's
     (unit s) ``<metric>_change_ms`` column (v - v0) in ms."""
     from castsim.services.analysis.metrics import METRICS
+    from castsim.views.compare_table import difference_unit
     from castsim.views.scenario_diff import parse_scenario, run_labels, scenario_diff
 
     cs = [_as_cast(c) for c in casts]
@@ -151,8 +152,9 @@ def compare(casts: Iterable[Cast | str | os.PathLike[str]], labels: Sequence[str
         row: dict[str, Any] = {"label": lab, "file": str(c.path) if c.path else None, "failed": c.failed, **m}
         for k, v in m.items():
             v0 = ref[k]
-            if unit.get(k) == "s":  # a time: its difference in ms (a time's percentage depends on its clock's start)
-                row[f"{k}_change_ms"] = 1e3 * (v - v0)
+            scale, shown = difference_unit(unit.get(k, ""))
+            if shown == "ms":  # a time: its difference in ms (a time's percentage depends on its clock's start)
+                row[f"{k}_change_ms"] = scale * (v - v0)
             else:
                 row[f"{k}_change"] = (v - v0) / abs(v0) if math.isfinite(v0) and v0 != 0 else math.nan
         rows.append(row)

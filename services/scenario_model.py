@@ -146,6 +146,8 @@ class Drive(Struct, **_TABLE):
 GROUND = -1.4
 """m: the default ground, 1.4 m below the butt: a standing caster's hand at about shoulder height
 (50th-percentile adult shoulder height ≈ 1.3–1.45 m, Pheasant & Haslegrave, *Bodyspace*)."""
+GROUND_RANGE = (-100.0, 0.0)
+"""m: the values ``environment.ground`` takes (the views read a recorded one against it too)."""
 
 
 class Environment(Struct, **_TABLE):
@@ -153,7 +155,7 @@ class Environment(Struct, **_TABLE):
 
     gravity: real(0.0, 100.0, "m/s²", "gravitational acceleration, along −y") = 9.81
     # castsim animate / view draw the ground here; nothing touches it (no contact is modelled)
-    ground: real(-100.0, 0.0, "m", "y of the ground (the butt pivot starts at y = 0): drawn by the views, "
+    ground: real(*GROUND_RANGE, "m", "y of the ground (the butt pivot starts at y = 0): drawn by the views, "
                                    "no contact modelled") = GROUND
 
 

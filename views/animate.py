@@ -26,6 +26,8 @@ from matplotlib.figure import Figure
 from castsim.recorder.errors import RecorderError
 from castsim.recorder.reader import Recording
 
+from .framing import FOLLOW, ZOOM_MAX
+
 __all__ = ["AnimateError", "Frames", "FOLLOW", "cast_frames", "frame_boxes", "build_animation", "animate", "animation_title", "ffmpeg_available", "default_suffix", "FORMATS"]
 
 FORMATS = (".gif", ".mp4")
@@ -94,11 +96,6 @@ def animation_title(rec: Recording, title: str | None = None) -> str:
     return "\n".join([title or (rec.scenario_name or rec.path.stem), *cast_marks(rec)])
 
 
-FOLLOW = ("none", "loop")
-"""``follow``: none (fixed axes over the whole cast) or loop (axes that follow the line's front,
-`castsim.views.framing.follow_box`, each frame)."""
-
-
 def frame_boxes(frames: Frames, *, follow: str = "none", zoom: float = 1.0,
                 ground: float | None = None) -> np.ndarray:
     """(k, 2, 2) m: each frame's ([x0, x1], [y0, y1]) axis limits. Fixed (`Frames.limits`, down
@@ -110,8 +107,8 @@ def frame_boxes(frames: Frames, *, follow: str = "none", zoom: float = 1.0,
 
     if follow not in FOLLOW:
         raise AnimateError(f"follow: {follow!r} must be one of {', '.join(FOLLOW)}")
-    if isinstance(zoom, bool) or not (isinstance(zoom, (int, float)) and math.isfinite(zoom) and 0 < zoom <= 100):
-        raise AnimateError(f"zoom: {zoom!r} must be in (0, 100]")
+    if isinstance(zoom, bool) or not (isinstance(zoom, (int, float)) and math.isfinite(zoom) and 0 < zoom <= ZOOM_MAX):
+        raise AnimateError(f"zoom: {zoom!r} must be in (0, {ZOOM_MAX:g}]")
     if follow == "loop":
         if frames.line is None:
             raise AnimateError("follow: 'loop' needs line shapes (line/shape); this recording has the rod's only")

@@ -35,6 +35,7 @@ from castsim.recorder.errors import RecorderError
 from castsim.recorder.reader import Recording
 
 from .compare_table import compare_values, format_compare, split_labels
+from .framing import FOLLOW, FOLLOW_BEHIND, ZOOM_MAX
 from .inspect import catalogue, format_inspect
 
 
@@ -522,12 +523,12 @@ def _add_animate(subparsers: Any) -> None:
                    help="use every Nth recorded snapshot as a frame (default 1: all)")
     p.add_argument("--dpi", type=_dpi, default=80, help="resolution, dots per inch of a 10-inch-wide frame "
                                                         "(default 80: 800 px wide)")
-    p.add_argument("--follow", choices=("none", "loop"), default="none",
+    p.add_argument("--follow", choices=FOLLOW, default="none",
                    help="none (default): fixed axes over the whole cast, the ground in view; loop: axes that "
-                        "follow the line's front each frame (the nodes within 2 m behind it, as castsim view's "
+                        f"follow the line's front each frame (the nodes within {FOLLOW_BEHIND:g} m behind it, as castsim view's "
                         "loop panel)")
-    p.add_argument("--zoom", type=float_in(0.0, 100.0, "times"), default=1.0, metavar="Z",
-                   help="magnify the view Z times about its centre (default 1; in (0, 100]: below 1 zooms out)")
+    p.add_argument("--zoom", type=float_in(0.0, ZOOM_MAX, "times"), default=1.0, metavar="Z",
+                   help=f"magnify the view Z times about its centre (default 1; in (0, {ZOOM_MAX:g}]: below 1 zooms out)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress line")
     _add_force(p)
     p.set_defaults(func=guarded("animate", animate_handler))

@@ -11,7 +11,13 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FOLLOW_BEHIND", "FOLLOW_MIN_SIDE", "bounds", "follow_box", "zoom", "recorded_ground"]
+__all__ = ["FOLLOW", "FOLLOW_BEHIND", "FOLLOW_MIN_SIDE", "ZOOM_MAX", "bounds", "follow_box", "zoom", "recorded_ground"]
+
+FOLLOW = ("none", "loop")
+"""The views' axes: none (fixed over the whole cast) or loop (following the line's front each
+frame, `follow_box`)."""
+ZOOM_MAX = 100.0
+"""Largest magnification `zoom` is asked for (``castsim animate --zoom``: in (0, ZOOM_MAX])."""
 
 FOLLOW_BEHIND = 2.0
 """m: the follow view shows the line nodes less than this behind the line's front."""
@@ -56,9 +62,9 @@ def recorded_ground(scenario: dict[str, Any] | None) -> float:
     """m: ``environment.ground`` of a recording's flattened scenario
     (`castsim.views.scenario_diff.parse_scenario`), the model's default where it is absent or
     not a number in the key's range (a recording is data)."""
-    from castsim.services.scenario_model import GROUND
+    from castsim.services.scenario_model import GROUND, GROUND_RANGE
 
     v = (scenario or {}).get("environment.ground", GROUND)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and -100.0 <= v <= 0.0):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and GROUND_RANGE[0] <= v <= GROUND_RANGE[1]):
         return GROUND
     return float(v)
