@@ -57,8 +57,9 @@ def test_shipped_default_is_converged_at_reduced_duration(castsim, tmp_path, nam
 
 
 def test_cast1_passes_converge_at_its_shipped_resolution_and_duration(castsim, tmp_path):
-    """The filmed Cast #1, two-way, whole (0.65 s: the film's −0.45 to +0.20 s): h → h/2
-    (`castsim converge cast1 --levels 2`; three levels, ≈ 10 min here, are in the README)."""
+    """The filmed Cast #1 at the line's physical damping, two-way, whole (0.65 s: the film's
+    −0.45 to +0.20 s): h → h/2 (`castsim converge cast1 --levels 2`, ≈ 45 s at a load of 6;
+    three levels, ≈ 1 min, are in docs/README-convergence.md)."""
     rc, out, err = castsim.run("converge", "cast1", "--out-dir", "cv1", "--json", "--quiet", "--levels", "2",
                                timeout=900)
     doc = json.loads(out.splitlines()[-1])
