@@ -6,6 +6,7 @@ here), not against castsim's own output.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ import pytest
 from castsim.protocol.messages import Step
 from castsim.services.fly_line.adapter import FlyLineAdapter, line_params, _section_values
 from castsim.services.rod_fe.adapter import RodFEAdapter
+from castsim.services.designer.uncertainty import RANGES
 from castsim.services.scenario import ScenarioError, load_scenario
 
 GRAIN = 64.79891e-6   # kg
@@ -123,3 +125,25 @@ def test_static_line_needs_the_fe_rod_coupled_two_way(cast1):
         cast1.with_overrides({"coupling.scheme": "one-way"})
     with pytest.raises(ScenarioError, match=r"line\.initial_angle_deg"):
         cast1.with_overrides({"line.initial_angle_deg": -95.0})
+
+
+E_LINE = 1.7e9   # Pa: the default's coated line (1e-4 N·m² at its 1.04 mm belly), docs/README-solvers.md
+DESIGNER = Path(__file__).resolve().parents[3] / "examples" / "designer"
+
+
+@pytest.mark.parametrize("name", ["cast1", "taper-9ft-5wt-physical", "taper-9ft-5wt-physical-stiff-tip"])
+def test_the_physical_lines_are_material_data_inside_their_ranges(name):
+    """cast1's line and the designer's physical variants (which share it): every station's EI
+    is E π d⁴/64 at the default's E (to the 3 figures written), inside RANGES' coated-line band,
+    and η the default's, inside RANGES' η band: no regulariser."""
+    sc = load_scenario(name if name == "cast1" else DESIGNER / f"{name}.toml")
+    stations = sc.line["stations"]
+    assert len(stations) >= 5
+    lo, hi = RANGES["line.EI"].lo, RANGES["line.EI"].hi
+    for st in stations:
+        assert st["EI"] == pytest.approx(E_LINE * math.pi * st["d"] ** 4 / 64.0, rel=5e-3), st
+        assert lo <= st["EI"] <= hi, st
+    eta = RANGES["line.eta"]
+    assert sc.line["eta"] == load_scenario("flexible").line["eta"] and eta.lo <= sc.line["eta"] <= eta.hi
+    assert [(s["s"], s["d"], s["EI"]) for s in stations] == \
+        [(s["s"], s["d"], s["EI"]) for s in load_scenario("cast1").line["stations"]]
