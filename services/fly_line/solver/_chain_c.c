@@ -30,14 +30,15 @@ static void chain_free(PyObject *cap) {
     }
 }
 
-/* new_chain(n, fly, air, bend, clamp_on, clamp, g, mf, kfly, cdx(6), cdy(6),
- *           L, m, reR, lnkD, kS, kb, cb) -> capsule */
+/* new_chain(n, fly, air, bend, clamp_on, clamp, g, mf, kfly, eta, cdx(6), cdy(6),
+ *           L, m, reR, lnkD, kS, kb, cb) -> capsule; eta the one η of cb = η kb, or < 0
+ *           when cb is per hinge (the Newton matrix then takes cb itself) */
 static PyObject *new_chain(PyObject *self, PyObject *args) {
     int n, fly, air, bend, clamp_on;
-    double clamp, g, mf, kfly;
+    double clamp, g, mf, kfly, eta;
     PyObject *o[9];
-    if (!PyArg_ParseTuple(args, "iiiiidddd" "OOOOOOOOO", &n, &fly, &air, &bend, &clamp_on, &clamp, &g, &mf,
-                          &kfly, &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6], &o[7], &o[8]))
+    if (!PyArg_ParseTuple(args, "iiiiiddddd" "OOOOOOOOO", &n, &fly, &air, &bend, &clamp_on, &clamp, &g, &mf,
+                          &kfly, &eta, &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6], &o[7], &o[8]))
         return NULL;
     if (n < 1 || n > MAX_ELEMENTS) { /* 2 (n + 1) + n Newton rows stay ints */
         PyErr_Format(PyExc_ValueError, "n must be in [1, %d], got %d", MAX_ELEMENTS, n);
@@ -53,7 +54,7 @@ static PyObject *new_chain(PyObject *self, PyObject *args) {
     ch->n = n;
     ch->nh = fly ? n + 1 : n;
     ch->fly = fly; ch->air = air; ch->bend = bend; ch->clamp_on = clamp_on;
-    ch->clamp = clamp; ch->g = g; ch->mf = mf; ch->kfly = kfly;
+    ch->clamp = clamp; ch->g = g; ch->mf = mf; ch->kfly = kfly; ch->eta = eta;
     memcpy(ch->cdx, b[0].buf, 6 * sizeof(double));
     memcpy(ch->cdy, b[1].buf, 6 * sizeof(double));
     ch->hL = (double *)malloc(12 * (size_t)n * sizeof(double));

@@ -24,6 +24,7 @@
 typedef struct {
     int n, nh, fly, air, bend, clamp_on;
     double g, mf, kfly, clamp;
+    double eta; /* the dampers: cb = η kb with this one η (s); < 0: cb per hinge (a leader's own η) */
     double cdx[6], cdy[6]; /* ln Re, ln C_D table (chain._CD_LNRE, _CD_LNCD) */
     /* per element (n,) */
     double *hL, *invm, *kphi, *invJ, *lnkD, *kS, *reR, *kb, *cb, *L, *m, *Jr;

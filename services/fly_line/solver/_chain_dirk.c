@@ -3,14 +3,16 @@
 #include "_band_lu.h"
 
 /* ------------------------------------------------------------------ implicit steps */
-/* The Newton matrix N = M + cb K (M the chain's mass matrix, K = Dᵀ diag(kb) D the
- * springs, both at the step's start) without forming the dense M: the hinge-force form
- * gives M⁻¹ = J⁻¹ − Bᵀ A⁻¹ B (A the hinge-force matrix of build_band, B τ the torques'
- * share of its right-hand side, B[hinge k, element i] = kφ_i (−s_i, c_i) for k = i, i+1),
- * so δφ̇ = N⁻¹ (M r2 − g K r1) = (I + cb M⁻¹ K)⁻¹ (r2 − g M⁻¹ K r1) is the e of
+/* The Newton matrix N = M + G (M the chain's mass matrix at the step's start, G = hγ C +
+ * (hγ)² K the springs' K = Dᵀ diag(kb) D and dampers' C = Dᵀ diag(cb) D share: with one
+ * η, (hγ η + (hγ)²) K, else Dᵀ diag(gb) D with gb = hγ cb + (hγ)² kb per hinge) without
+ * forming the dense M: the hinge-force form gives M⁻¹ = J⁻¹ − Bᵀ A⁻¹ B (A the hinge-force
+ * matrix of build_band, B τ the torques' share of its right-hand side, B[hinge k, element
+ * i] = kφ_i (−s_i, c_i) for k = i, i+1), so δφ̇ = N⁻¹ (M r2 − g K r1) = (I + M⁻¹ G)⁻¹
+ * (r2 − g M⁻¹ K r1) is the e of
  *
- *     A f − cb B K e          = g B K r1
- *     −Bᵀ f + (I + cb J⁻¹ K) e = r2 − g J⁻¹ K r1,
+ *     A f − B G e          = g B K r1
+ *     −Bᵀ f + (I + J⁻¹ G) e = r2 − g J⁻¹ K r1,
  *
  * unknowns ordered per hinge (f_k,x, f_k,y, e_k): a band of NEWTON_KL below and above
  * the diagonal, 3n + 2 rows with a fly, O(n) to factor (_band_lu.h) and to solve,
@@ -24,11 +26,12 @@ typedef struct {
     int *ipiv;      /* (N,) */
     double *ux, *uy; /* kφ_i (−s_i, c_i) at the step's start (n,) */
     double *kr, *rhs; /* scratch (n,), (N,) */
+    double *gb;       /* G's per-hinge coefficients hγ cb + (hγ)² kb (n,), per-hinge damping only */
 } newton_t;
 
 static size_t newton_doubles(int n, int nh) {
     size_t N = 2 * (size_t)nh + n;
-    return (size_t)NEWTON_LDAB * N + 3 * (size_t)n + N;
+    return (size_t)NEWTON_LDAB * N + 4 * (size_t)n + N;
 }
 
 static void newton_bind(newton_t *nt, const chain_t *ch, double *mem, int *ipiv) {
@@ -38,6 +41,7 @@ static void newton_bind(newton_t *nt, const chain_t *ch, double *mem, int *ipiv)
     nt->uy = nt->ux + ch->n;
     nt->kr = nt->uy + ch->n;
     nt->rhs = nt->kr + ch->n;
+    nt->gb = nt->rhs + nt->N;
     nt->ipiv = ipiv;
 }
 
@@ -48,18 +52,27 @@ static inline void ab_add(newton_t *nt, int r, int c, double v) {
     nt->ab[(size_t)c * NEWTON_LDAB + (2 * NEWTON_KL + r - c)] += v;
 }
 
-/* K[i, j] (tridiagonal, |i − j| <= 1) */
-static inline double kmat(const chain_t *ch, int i, int j) {
-    const int n = ch->n;
-    if (i == j) return ch->kb[i] + (i + 1 < n ? ch->kb[i + 1] : 0.0);
-    if (j == i - 1) return -ch->kb[i];
-    if (j == i + 1) return -ch->kb[j];
+/* (Dᵀ diag(k) D)[i, j] of the per-hinge k (n,) (tridiagonal, |i − j| <= 1) */
+static inline double kmat(const double *k, int n, int i, int j) {
+    if (i == j) return k[i] + (i + 1 < n ? k[i + 1] : 0.0);
+    if (j == i - 1) return -k[i];
+    if (j == i + 1) return -k[j];
     return 0.0;
 }
 
-/* Build and factor N's band at the angles phi (n,); dgbtrf's info (> 0: singular). */
-static int newton_factor(newton_t *nt, chain_t *ch, const double *phi, double cb) {
+/* Build and factor N's band at the angles phi (n,) for a step's g = hγ (s); dgbtrf's
+ * info (> 0: singular). G = cb · (the matrix of kv): cb = hγ η + (hγ)², kv = kb with one η
+ * (the operations of the single-η kernel), cb = 1, kv = gb per hinge otherwise. */
+static int newton_factor(newton_t *nt, chain_t *ch, const double *phi, double g) {
     const int n = ch->n, nh = ch->nh, N = nt->N;
+    double cb = 1.0;
+    const double *kv_of = nt->gb;
+    if (ch->eta >= 0.0) {
+        cb = g * ch->eta + g * g;
+        kv_of = ch->kb;
+    } else {
+        for (int j = 0; j < n; j++) nt->gb[j] = g * ch->cb[j] + g * g * ch->kb[j];
+    }
     for (int i = 0; i < n; i++) {
         ch->c[i] = cos(phi[i]);
         ch->s[i] = sin(phi[i]);
@@ -82,7 +95,7 @@ static int newton_factor(newton_t *nt, chain_t *ch, const double *phi, double cb
             if (i < 0 || i >= n) continue;
             for (int j = i - 1; j <= i + 1; j++) {
                 if (j < 0 || j >= n) continue;
-                double kv = kmat(ch, i, j);
+                double kv = kmat(kv_of, n, i, j);
                 ab_add(nt, hrow(k, 0), erow(j), -cb * nt->ux[i] * kv);
                 ab_add(nt, hrow(k, 1), erow(j), -cb * nt->uy[i] * kv);
             }
@@ -94,7 +107,7 @@ static int newton_factor(newton_t *nt, chain_t *ch, const double *phi, double cb
         }
         ab_add(nt, erow(i), erow(i), 1.0);
         for (int j = i - 1; j <= i + 1; j++)
-            if (j >= 0 && j < n) ab_add(nt, erow(i), erow(j), cb * ch->invJ[i] * kmat(ch, i, j));
+            if (j >= 0 && j < n) ab_add(nt, erow(i), erow(j), cb * ch->invJ[i] * kmat(kv_of, n, i, j));
     }
     return gb_factor(nt->ab, N, nt->ipiv);
 }
@@ -192,12 +205,12 @@ static double c_row(const double *A, int ns, int i) {
     return v;
 }
 
-/* newton_solve(cap, phi (n,), cb, g, r1 (n,), r2 (n,), dw (n,)) -> info: the banded
- * Newton solve alone, for the tests (dw = (M + cb K)⁻¹ (M r2 − g K r1) at phi). */
+/* newton_solve(cap, phi (n,), g, r1 (n,), r2 (n,), dw (n,)) -> info: the banded Newton
+ * solve alone, for the tests (dw = (M + hγ C + (hγ)² K)⁻¹ (M r2 − g K r1) at phi, g = hγ). */
 PyObject *castsim_py_newton_solve(PyObject *self, PyObject *args) {
     PyObject *cap, *o[4];
-    double cb, g;
-    if (!PyArg_ParseTuple(args, "OOddOOO", &cap, &o[0], &cb, &g, &o[1], &o[2], &o[3])) return NULL;
+    double g;
+    if (!PyArg_ParseTuple(args, "OOdOOO", &cap, &o[0], &g, &o[1], &o[2], &o[3])) return NULL;
     chain_t *ch = get_chain(cap);
     if (!ch) return NULL;
     const int n = ch->n;
@@ -211,7 +224,7 @@ PyObject *castsim_py_newton_solve(PyObject *self, PyObject *args) {
     dirk_work_t w;
     int info = -1;
     if (dirk_work_new(&w, ch, 1) == 0) {
-        info = newton_factor(&w.nt, ch, (const double *)bf[0].buf, cb);
+        info = newton_factor(&w.nt, ch, (const double *)bf[0].buf, g);
         if (info == 0)
             newton_solve(&w.nt, ch, g, (const double *)bf[1].buf, (const double *)bf[2].buf, (double *)bf[3].buf);
         dirk_work_free(&w);
@@ -231,7 +244,7 @@ PyObject *castsim_py_newton_solve(PyObject *self, PyObject *args) {
  * rates. The iteration stops at the same residual (tol) either way. On return w->have
  * says whether w now carries this step. */
 static int dirk_one(chain_t *ch, dirk_work_t *w, const double *y, const double *works, double h, const double *A,
-                    const double *bw, int ns, const double *tv, const double *ta, double eta, double tol,
+                    const double *bw, int ns, const double *tv, const double *ta, double tol,
                     int itmax, double *yo, double *wo, int *n_newton) {
     const int n = ch->n, n2 = 2 * n;
     double *ks = w->ks, *base = w->base, *Y = w->Y, *F = w->F, *r = w->r, *dw = w->dw;
@@ -240,7 +253,7 @@ static int dirk_one(chain_t *ch, dirk_work_t *w, const double *y, const double *
     const int bend = ch->bend, have = w->have;
     w->have = 0; /* ks and nt are overwritten from here on */
     if (bend && !(have && fabs(w->h_fact - h) <= 1e-9 * h)) {
-        if (newton_factor(&w->nt, ch, y, g * eta + g * g) != 0) return 2;
+        if (newton_factor(&w->nt, ch, y, g) != 0) return 2;
         w->h_fact = h;
     }
     const double *kp = ks + (size_t)(ns - 1) * n2; /* the last step's last stage (stage ns − 1 overwrites it) */
@@ -320,10 +333,10 @@ static int n_stages(PyObject *b) {
     return (int)st;
 }
 
-/* dirk_step(cap, y (2n,), works (3,), h, A (s, s), b (s,), tv (s, 2), ta (s, 2), eta, tol,
+/* dirk_step(cap, y (2n,), works (3,), h, A (s, s), b (s,), tv (s, 2), ta (s, 2), tol,
  *           itmax, y_out (2n,), w_out (3,), carry) -> (status, n_newton):
  * FlyLine._dirk_step with newton_matrix "bending", one step of h without halving: stage
- * i sees the tip (tv[i], ta[i]) at t + c_i h. The Newton matrix M + (hγ η + (hγ)²) K
+ * i sees the tip (tv[i], ta[i]) at t + c_i h. The Newton matrix M + hγ C + (hγ)² K
  * (bending; banded, see newton_factor) or none (the chain) as there. status 0: done
  * (y_out, w_out; not checked for finiteness); 1: a stage's Newton iteration failed
  * (halve: the caller does); 2: the Newton matrix is singular. carry 1: this step
@@ -332,11 +345,11 @@ static int n_stages(PyObject *b) {
  * those of the step before (dirk_one); 0: a window's first step. */
 PyObject *castsim_py_dirk_step(PyObject *self, PyObject *args) {
     PyObject *cap, *o[8];
-    double h, eta, tol;
+    double h, tol;
     int itmax;
     int carry;
-    if (!PyArg_ParseTuple(args, "OOOdOOOOddiOOp", &cap, &o[0], &o[1], &h, &o[2], &o[3], &o[4], &o[5],
-                          &eta, &tol, &itmax, &o[6], &o[7], &carry))
+    if (!PyArg_ParseTuple(args, "OOOdOOOOdiOOp", &cap, &o[0], &o[1], &h, &o[2], &o[3], &o[4], &o[5],
+                          &tol, &itmax, &o[6], &o[7], &carry))
         return NULL;
     chain_t *ch = get_chain(cap);
     if (!ch) return NULL;
@@ -359,7 +372,7 @@ PyObject *castsim_py_dirk_step(PyObject *self, PyObject *args) {
     if (!carry) w->have = 0;
     PyThreadState *ts = PyEval_SaveThread(); /* pure C: zenoh's callback threads run meanwhile */
     status = dirk_one(ch, w, (const double *)bf[0].buf, (const double *)bf[1].buf, h, (const double *)bf[2].buf,
-                      (const double *)bf[3].buf, ns, (const double *)bf[4].buf, (const double *)bf[5].buf, eta, tol,
+                      (const double *)bf[3].buf, ns, (const double *)bf[4].buf, (const double *)bf[5].buf, tol,
                       itmax, (double *)bf[6].buf, (double *)bf[7].buf, &n_newton);
     PyEval_RestoreThread(ts);
     for (int i = 0; i < 8; i++) PyBuffer_Release(&bf[i]);
@@ -384,7 +397,7 @@ static void fly_velocity(const chain_t *ch, const double *phi, const double *dph
 }
 
 /* dirk_window(cap, y (2n,), works (3,), S (m,), E (m,), tk (K,), coef ((K − 1) · 12,), ttol,
- *             A (s, s), b (s,), c (s,), eta, tol, itmax)
+ *             A (s, s), b (s,), c (s,), tol, itmax)
  * -> (status, k, n_newton, peak, t_bad): FlyLine._dirk over a planned window, the tip a
  * TipTrajectory evaluated here: step k from S[k] to E[k] as dirk_step, stage i seeing
  * the tip at S + c_i h; peak the largest fly speed (m/s) at the step ends. y and works
@@ -395,10 +408,10 @@ static void fly_velocity(const chain_t *ch, const double *phi, const double *dph
  * knots at t_bad. */
 PyObject *castsim_py_dirk_window(PyObject *self, PyObject *args) {
     PyObject *cap, *o[9];
-    double ttol, eta, tol;
+    double ttol, tol;
     int itmax;
-    if (!PyArg_ParseTuple(args, "OOOOOOOdOOOddi", &cap, &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &ttol, &o[6],
-                          &o[7], &o[8], &eta, &tol, &itmax))
+    if (!PyArg_ParseTuple(args, "OOOOOOOdOOOdi", &cap, &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &ttol, &o[6],
+                          &o[7], &o[8], &tol, &itmax))
         return NULL;
     chain_t *ch = get_chain(cap);
     if (!ch) return NULL;
@@ -450,7 +463,7 @@ PyObject *castsim_py_dirk_window(PyObject *self, PyObject *args) {
             if (castsim_tip_eval(tk, (int)K, cf, ttol, t, tv + 2 * i, ta + 2 * i)) { status = 3; t_bad = t; }
         }
         if (status) break;
-        status = dirk_one(ch, w, y, works, h, A, bw, ns, tv, ta, eta, tol, itmax, yo, wo, &n_newton);
+        status = dirk_one(ch, w, y, works, h, A, bw, ns, tv, ta, tol, itmax, yo, wo, &n_newton);
         if (status) { n_newton = before; break; }
         int finite = 1;
         for (int q = 0; q < n2; q++)

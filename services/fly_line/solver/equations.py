@@ -74,21 +74,16 @@ class ChainEquations:
         self._kfly = (0.5 * p.rho_air * p.fly_drag_area) if p.air else 0.0
         self._bend = p.has_bending
         self._kb = p.hinge_stiffness
-        self._cb = p.eta * self._kb
+        self._cb = p.hinge_damping
+        self._eta = p.uniform_eta
         self._clamp = p.root_clamp
         self._extra = self._bend or self._fly
         self._nh = n + 1 if self._fly else n  # hinge-force unknowns (f_n: line on the fly)
         self._invJ = 12.0 / (m * L**2)
         # K = Dᵀ diag(k) D, θ = D φ: the springs' stiffness in the angles (tridiagonal)
-        kb = self._kb
-        K = np.zeros((n, n))
-        K[0, 0] = kb[0]
-        for j in range(1, n):
-            K[j, j] += kb[j]
-            K[j - 1, j - 1] += kb[j]
-            K[j, j - 1] -= kb[j]
-            K[j - 1, j] -= kb[j]
+        K = _tridiagonal(self._kb)
         self._Kb = K
+        self._Cb = None  # C, made at first use (`damping`)
         self._mtot = float(m.sum()) + p.fly_mass
         self._half = 0.5 * L
         self._g = -1j * p.g
@@ -131,9 +126,10 @@ class ChainEquations:
             return None
         self._cmod = mod
         f = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
+        eta = -1.0 if self._eta is None else float(self._eta)  # < 0: the dampers per hinge (cb)
         return mod.new_chain(self._n, int(self._fly), int(self._air), int(self._bend),
                              int(self._clamp is not None), float(self._clamp or 0.0), float(self.params.g),
-                             float(self._mf), float(self._kfly), f(_CD_LNRE), f(_CD_LNCD), f(self._L),
+                             float(self._mf), float(self._kfly), eta, f(_CD_LNRE), f(_CD_LNCD), f(self._L),
                              f(self._m), f(self._reR), f(self._lnkD), f(self._kS), f(self._kb), f(self._cb))
 
     @property
@@ -158,9 +154,20 @@ class ChainEquations:
         return self._Kb
 
     @property
-    def eta(self) -> float:
-        """The dampers' time constant η (s)."""
-        return self.params.eta
+    def damping(self) -> np.ndarray:
+        """C (n, n) N·m·s/rad, the dampers' matrix in the angles, Dᵀ diag(c) D (η K with one
+        η: those products, as the single-η line always had them)."""
+        if self._Cb is None:
+            self._Cb = self._eta * self._Kb if self._eta is not None else _tridiagonal(self._cb)
+        return self._Cb
+
+    def newton_bending(self, g: float) -> np.ndarray:
+        """hγ C + (hγ)² K (n, n) for ``g`` = hγ (s): what the springs and dampers add to the
+        mass matrix in the implicit steps' Newton matrix; (hγ η + (hγ)²) K with one η (the
+        operations of the single-η line, so its casts stay bit for bit)."""
+        if self._eta is not None:
+            return (g * self._eta + g * g) * self._Kb
+        return g * self.damping + (g * g) * self._Kb
 
     @property
     def kc(self):
@@ -246,9 +253,9 @@ class ChainEquations:
     def _bending(self, phi: np.ndarray, dphi: np.ndarray) -> Tuple[np.ndarray, float]:
         """Generalized forces τ (n,) N·m of the hinge springs and dampers and the dampers'
         power (W, ≤ 0). Hinge j ≥ 1 bends by θ_j = φ_j − φ_{j−1} (hinge 0: φ_0 − the
-        clamp angle, or free); its moment M_j = k_j θ_j + η k_j θ̇_j acts +M_j on element
-        j−1 and −M_j on element j, so τ_i = M_{i+1} − M_i = −∂V/∂φ_i − ∂D/∂φ̇_i with
-        V = Σ ½ k_j θ_j², D = Σ ½ η k_j θ̇_j²."""
+        clamp angle, or free); its moment M_j = k_j θ_j + c_j θ̇_j (c_j = η k_j with one η,
+        `LineParams.hinge_damping`) acts +M_j on element j−1 and −M_j on element j, so
+        τ_i = M_{i+1} − M_i = −∂V/∂φ_i − ∂D/∂φ̇_i with V = Σ ½ k_j θ_j², D = Σ ½ c_j θ̇_j²."""
         n = self._n
         th = np.empty(n)
         thd = np.empty(n)
@@ -406,3 +413,17 @@ class ChainEquations:
         ddphi, f0, pa, pb = self._core(y[:n], w, at, vt)
         k[n:] = ddphi
         return k, f0, pa, pb
+
+
+def _tridiagonal(k: np.ndarray) -> np.ndarray:
+    """Dᵀ diag(k) D (n, n), θ = D φ the hinge angles (θ_0 = φ_0: the clamp, k_0 = 0 when
+    pinned): the springs' (or dampers') matrix in the angles from their per-hinge k (n,)."""
+    n = k.size
+    K = np.zeros((n, n))
+    K[0, 0] = k[0]
+    for j in range(1, n):
+        K[j, j] += k[j]
+        K[j - 1, j - 1] += k[j]
+        K[j, j - 1] -= k[j]
+        K[j - 1, j] -= k[j]
+    return K

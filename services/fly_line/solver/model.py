@@ -196,7 +196,7 @@ class LineModel(ChainEquations):
         return 0.5 * float(self._kb @ (th * th))
 
     def bending_power(self, state: LineState) -> float:
-        """Power of the bending dampers, −Σ η k_j θ̇_j² (W, ≤ 0)."""
+        """Power of the bending dampers, −Σ c_j θ̇_j² (W, ≤ 0; c_j = η k_j with one η)."""
         self._check_state(state)
         return self._bending(state.phi, state.dphi)[1] if self._bend else 0.0
 
@@ -225,7 +225,7 @@ class LineModel(ChainEquations):
         ∂φ̈/∂φ̇ = M⁻¹ K_φ̇ at the state (φ, φ̇) with accelerations φ̈, tip acceleration
         ``tip_acc`` (complex m/s²). From the dense form M(φ) φ̈ = Q(φ, φ̇) + τ: gravity and
         tip acceleration (diagonal), the centripetal terms Σ_j A_ij L_i L_j sin(φ_j − φ_i)
-        φ̇_j², −∂(M(φ) φ̈)/∂φ, and the springs −K and dampers −ηK. The air forces are left
+        φ̇_j², −∂(M(φ) φ̈)/∂φ, and the springs −K and dampers −C (η K with one η). The air forces are left
         out (they are not stiff), so this is the Newton matrix, not an exact Jacobian."""
         z = np.exp(1j * np.asarray(phi, float))
         c, s = z.real, z.imag
@@ -245,5 +245,5 @@ class LineModel(ChainEquations):
         Kw = -2.0 * ALL * sin * dphi[None, :]
         if self._bend:
             Kp -= self._Kb
-            Kw -= self.params.eta * self._Kb
+            Kw -= self.damping
         return M, Kp, Kw

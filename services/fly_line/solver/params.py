@@ -79,6 +79,12 @@ class LineParams:
     0 (default) = the hinged chain.
     ``eta``: Kelvin–Voigt retardation time η, s: bending moment EI (κ + η κ̇), i.e. a
     rotational damper η k_j beside each spring. 0 = none.
+    ``leader_eta``: the leader's own η, s (≥ 0), for its last ``n_leader`` elements;
+    None (default) = ``eta`` there too. The damper at hinge j is then the discrete
+    ∫ ½ η EI κ̇² ds as the spring is of ∫ ½ EI κ² ds: c_j = ½(η_{j−1} EI_{j−1} + η_j EI_j) / l̄_j,
+    so the hinge joining line and leader takes the EI-weighted mean of the two η
+    (`hinge_damping`).
+    ``n_leader``: how many of the last elements are the leader (`tapered` sets it); 0 = none.
     ``densities``: per-element densities (n,) kg/m³ (e.g. a nylon leader after the
     line); None = ``density`` everywhere.
     ``fly_mass``: a point mass at the free end (node n), kg; ``fly_drag_area``: its
@@ -98,6 +104,8 @@ class LineParams:
     air: bool = True
     EI: Any = 0.0
     eta: float = 0.0
+    leader_eta: Any = None
+    n_leader: int = 0
     densities: Any = None
     fly_mass: float = 0.0
     fly_drag_area: float = 0.0
@@ -145,6 +153,15 @@ class LineParams:
         ei.setflags(write=False)
         object.__setattr__(self, "EI", ei)
         object.__setattr__(self, "eta", _check_scalar("eta", self.eta, positive=True, allow_zero=True))
+        nl = self.n_leader
+        if isinstance(nl, bool) or not isinstance(nl, (int, np.integer)) or not 0 <= nl <= n:
+            raise LineParameterError(f"line.n_leader must be an integer in [0, {n}], got {nl!r}")
+        object.__setattr__(self, "n_leader", int(nl))
+        if self.leader_eta is not None:
+            if nl == 0:
+                raise LineParameterError("line.leader_eta needs a leader (n_leader >= 1)")
+            object.__setattr__(self, "leader_eta",
+                               _check_scalar("leader_eta", self.leader_eta, positive=True, allow_zero=True))
         object.__setattr__(self, "fly_mass", _check_scalar("fly_mass", self.fly_mass, positive=True, allow_zero=True))
         object.__setattr__(self, "fly_drag_area",
                            _check_scalar("fly_drag_area", self.fly_drag_area, positive=True, allow_zero=True))
@@ -169,7 +186,7 @@ class LineParams:
 
     def _scalars(self) -> tuple:
         return (self.density, self.rho_air, self.Cs, self.g, self.rotational_inertia, self.air,
-                self.eta, self.fly_mass, self.fly_drag_area, self.root_clamp)
+                self.eta, self.leader_eta, self.n_leader, self.fly_mass, self.fly_drag_area, self.root_clamp)
 
     @property
     def masses(self) -> np.ndarray:
@@ -192,6 +209,39 @@ class LineParams:
         if self.root_clamp is not None:
             k[0] = EI[0] / (0.5 * L[0])
         return k
+
+    @property
+    def uniform_eta(self) -> float | None:
+        """η (s) when every hinge's damper is η k_j with one η (the dampers' matrix is η K),
+        None when the leader's own η differs from the line's."""
+        if self.leader_eta is None or self.leader_eta == self.eta:
+            return self.eta
+        return None
+
+    @property
+    def element_eta(self) -> np.ndarray:
+        """η per element (n,) s: ``eta``, the last ``n_leader`` ``leader_eta`` if set."""
+        eta = np.full(self.n, self.eta)
+        if self.leader_eta is not None:
+            eta[self.n - self.n_leader:] = self.leader_eta
+        return eta
+
+    @property
+    def hinge_damping(self) -> np.ndarray:
+        """Rotational damper c_j (n,) N·m·s/rad beside each spring of `hinge_stiffness`:
+        η k_j with one η (exactly those products: the casts of one η are unchanged); with the
+        leader's own η, the dampers' ∫ ½ η EI κ̇² ds discretised as the springs' energy,
+        c_j = ½(η_{j−1} EI_{j−1} + η_j EI_j) / (½(L_{j−1} + L_j)): within line or leader η k_j
+        to roundoff, at the hinge joining them the EI-weighted mean of the two η."""
+        eta = self.uniform_eta
+        if eta is not None:
+            return eta * self.hinge_stiffness
+        w, L = self.element_eta * self.EI, self.lengths
+        c = np.zeros(self.n)
+        c[1:] = (w[:-1] + w[1:]) / (L[:-1] + L[1:])
+        if self.root_clamp is not None:
+            c[0] = w[0] / (0.5 * L[0])
+        return c
 
     @property
     def n(self) -> int:
@@ -229,6 +279,7 @@ class LineParams:
         leader_diameter: float = 0.0,
         leader_density: float = 1140.0,
         leader_EI: float = 0.0,
+        leader_eta: Any = None,
         **kw: Any,
     ) -> "LineParams":
         """The paper's line shape: radius ``r_level`` for ``level_length`` m from the rod
@@ -239,7 +290,8 @@ class LineParams:
         EI (r_i / r_level)⁴. ``leader_length`` > 0 (m) appends a level leader of
         ``leader_diameter`` (m), ``leader_density`` (kg/m³, nylon 1140) and ``leader_EI``
         (N·m²) after the line, in round(leader_length / (length / n)) ≥ 1 equal elements
-        (so n_elements counts the line only). Other keywords go to `LineParams`.
+        (so n_elements counts the line only), damped by ``leader_eta`` (s; None: ``eta``).
+        Other keywords go to `LineParams`.
         """
         n = _check_count(n_elements)
         length = _check_scalar("length", length, positive=True)
@@ -264,6 +316,8 @@ class LineParams:
         EI = _check_scalar("EI", EI, positive=True, allow_zero=True)
         leader_length = _check_scalar("leader_length", leader_length, positive=True, allow_zero=True)
         if leader_length == 0.0:
+            if leader_eta is not None:
+                raise LineParameterError("line.leader_eta needs line.leader_length (there is no leader without it)")
             if EI > 0.0:
                 kw["EI"] = EI * (radii / r_level)**4
             return cls(lengths, radii, **kw)
@@ -276,7 +330,7 @@ class LineParams:
             np.concatenate((lengths, np.full(nl, leader_length / nl))),
             np.concatenate((radii, np.full(nl, 0.5 * d))),
             EI=np.concatenate((EI * (radii / r_level)**4, np.full(nl, ei_l))),
-            densities=rho, **kw)
+            densities=rho, leader_eta=leader_eta, n_leader=nl, **kw)
 
 
 def _check_count(n: Any) -> int:

@@ -212,7 +212,7 @@ class Drift:
             p = self.probe
             z = np.exp(1j * s1.phi)
             g = self.gamma * dt
-            Nm = p.mass_matrix(z.real, z.imag) + (g * p.params.eta + g * g) * p._Kb
+            Nm = p.mass_matrix(z.real, z.imag) + p.newton_bending(g)
             kappa = float(np.abs(Nm).sum(axis=1).max()) * float(np.abs(np.linalg.inv(Nm)).sum(axis=1).max())
             per_it = g * acc + 2 * p._n * EPS * kappa * dt * ddphi  # φ̇, both kernels
             it = np.array([g * per_it + 2 * EPS * float(np.abs(s1.phi).max()), per_it]) * iterations

@@ -40,6 +40,7 @@ MESHES = {
     "no-leader": lambda: bending_line(20, leader=False),
     "fly-without-drag": lambda: bending_line(12, fly_drag_area=0.0),
     "EI-no-eta": lambda: bending_line(16, eta=0.0),
+    "leader-eta": lambda: bending_line(20, eta=5e-3, leader_eta=1e-3),  # the dampers per hinge
     "air-off-clamped": lambda: LineParams.tapered(n_elements=10, air=False, EI=1e-3, eta=5e-3, root_clamp=0.3),
     "still-air": lambda: bending_line(15, rho_air=0.0),
     "one-element": lambda: LineParams.uniform(1.0, 1, 0.5e-3, fly_mass=1e-4, fly_drag_area=1e-5),
@@ -192,11 +193,13 @@ def test_implicit_and_adaptive_integrators_use_the_compiled_rhs(monkeypatch):
         assert float(np.max(np.abs(x - getattr(sb, k)))) <= 2 * n * (rtol * float(np.abs(x).max()) + atol), k
 
 
-@pytest.mark.parametrize("fly, clamp", [(True, False), (False, False), (True, True)])
-def test_the_banded_newton_solve_equals_the_dense_newton_matrix(monkeypatch, fly, clamp):
-    """_chain_c.newton_solve (the Newton matrix M + cb K as a band of the hinge forces,
-    O(n)) against numpy's dense (M + cb K)⁻¹ (M r2 − g K r1) on random bent states, with
-    and without the fly's mass and a clamped root.
+@pytest.mark.parametrize("fly, clamp, leader_eta", [(True, False, None), (False, False, None), (True, True, None),
+                                                     (True, False, 1e-3), (True, True, 2e-3)])
+def test_the_banded_newton_solve_equals_the_dense_newton_matrix(monkeypatch, fly, clamp, leader_eta):
+    """_chain_c.newton_solve (the Newton matrix M + hγ C + (hγ)² K as a band of the hinge
+    forces, O(n)) against numpy's dense (M + `newton_bending`)⁻¹ (M r2 − g K r1) on random
+    bent states, with and without the fly's mass and a clamped root, one η for line and
+    leader (C = η K) or the leader's own (C per hinge).
 
     The bound is the system's conditioning, not a machine's roundoff: both solves are
     backward stable (Gaussian elimination / Cholesky, |δA| ≤ γ_n |L||U|: a normwise
@@ -205,26 +208,27 @@ def test_the_banded_newton_solve_equals_the_dense_newton_matrix(monkeypatch, fly
     within 2 n ε κ∞(A) of each other. A wrong band or right-hand side gives an η of order 1."""
     from castsim.services.fly_line.solver import _chain_c
 
-    p = bending_line(30, eta=0.05, fly=fly)
+    p = bending_line(30, eta=0.05, fly=fly, leader_eta=leader_eta)
     if clamp:
         p = dataclasses.replace(p, root_clamp=2.0)
     _, fast = pair(monkeypatch, p)
+    assert (p.uniform_eta is None) == (leader_eta is not None)
     n = p.n
     rng = np.random.default_rng(7)
-    for cb, g in ((1e-8, 1.7e-4), (3e-5, 2e-3)):
+    for g in (1.7e-4, 2e-3, 3e-2):
         phi = 2.5 + np.cumsum(rng.normal(0.0, 0.4, n))
         r1, r2 = rng.normal(size=n), rng.normal(size=n)
         z = np.exp(1j * phi)
         M = fast.mass_matrix(z.real, z.imag)
         K = fast._Kb
-        want = np.linalg.solve(M + cb * K, M @ r2 - g * (K @ r1))
+        A, b = M + fast.newton_bending(g), M @ r2 - g * (K @ r1)
+        want = np.linalg.solve(A, b)
         got = np.empty(n)
-        assert _chain_c.newton_solve(fast._kc, phi, cb, g, r1, r2, got) == 0
-        A, b = M + cb * K, M @ r2 - g * (K @ r1)
+        assert _chain_c.newton_solve(fast._kc, phi, g, r1, r2, got) == 0
         norm_A = float(np.abs(A).sum(axis=1).max())
         kappa = norm_A * float(np.abs(np.linalg.inv(A)).sum(axis=1).max())
         eta = float(np.abs(A @ got - b).max()) / (norm_A * float(np.abs(got).max()) + float(np.abs(b).max()))
-        assert eta <= n * EPS, eta / EPS  # the band solve is backward stable for M + cb K
+        assert eta <= n * EPS, eta / EPS  # the band solve is backward stable for M + G
         err = float(np.abs(got - want).max())
         assert err <= 2 * n * EPS * kappa * float(np.abs(want).max()), (err, kappa)
 
@@ -283,16 +287,17 @@ def test_implicit_steps_one_c_call_each_carry_the_window_as_numpy(monkeypatch):
     assert ref.n_halved == fast.n_halved == 0
 
 
-@pytest.mark.parametrize("integ", ["sdirk2", "sdirk3", "midpoint"])
-def test_a_whole_implicit_window_in_c_agrees_with_its_steps_in_numpy(monkeypatch, integ):
+@pytest.mark.parametrize("integ, leader_eta", [("sdirk2", None), ("sdirk3", None), ("midpoint", None),
+                                               ("sdirk2", 5e-3)])
+def test_a_whole_implicit_window_in_c_agrees_with_its_steps_in_numpy(monkeypatch, integ, leader_eta):
     """FlyLine.advance_peak: compiled, the window's steps and the fly-speed peak run in C
     (`_chain_c.dirk_window`, the tip's quintic evaluated there); numpy, `advance` with an
-    ``on_step`` peak tracker. Over 3 windows of the shipped kind of line: the states
-    within the drift `Drift` allows, the peaks within what that drift moves the fly's
-    speed by."""
+    ``on_step`` peak tracker. Over 3 windows of the shipped kind of line (one η, or the
+    leader's own: the Newton matrix's dampers per hinge): the states within the drift
+    `Drift` allows, the peaks within what that drift moves the fly's speed by."""
     from castsim.services.fly_line.solver.steppers import dirk
 
-    p = bending_line(40, eta=0.05)
+    p = bending_line(40, eta=0.05, leader_eta=leader_eta)
     kw = dict(dt=1e-3 / 3, newton_tol=1e-13, newton_max_iter=30)
     ref, fast = pair(monkeypatch, p, integrator=integ, **kw)
     drift = Drift(_probe(monkeypatch, p), kw["newton_tol"], dirk.TABLEAUX[integ])
@@ -408,7 +413,7 @@ def test_the_kernel_checks_its_sizes():
     from castsim.services.fly_line.solver import _chain_c
 
     with pytest.raises(ValueError, match="n must be in"):
-        _chain_c.new_chain(2 ** 30, 0, 0, 0, 0, 0.0, 9.81, 0.0, 0.0, *(np.zeros(6) for _ in range(9)))
+        _chain_c.new_chain(2 ** 30, 0, 0, 0, 0, 0.0, 9.81, 0.0, 0.0, 0.0, *(np.zeros(6) for _ in range(9)))
 
 
 FALLBACK = textwrap.dedent("""

@@ -177,20 +177,72 @@ def test_kelvin_voigt_damping_ratio_is_eta_omega_over_two_at_the_integrators_ord
     for k in elastic[:3]:  # ζ = −Re s / |s| against η ω / 2, ω = |s| the undamped frequency
         assert -s[k].real / abs(s[k]) == pytest.approx(eta * abs(s[k]) / 2, rel=1e-9)
     k = elastic[0]  # the first mode, ω = 16.2 rad/s, ζ = 0.040
-    W = np.linalg.inv(V)[k]
-    x0 = (V[:, k] + V[:, k].conj()).real
-    x0 *= 1e-4 / np.abs(x0[:n]).max()  # small: the chain is linear to 1e-8
+    errs_s, errs_zeta = _stepped_mode_errors(p, integrator, s[k], V[:, k], (32, 64, 128))
+    assert order(errs_s[1], errs_s[2]) == pytest.approx(expect, abs=BAND), errs_s
+    assert order(errs_zeta[1], errs_zeta[2]) == pytest.approx(expect, abs=BAND), errs_zeta
+    assert errs_zeta[2] < 1e-4  # ζ = 0.0404 to 0.25 %
+
+
+def _stepped_mode_errors(p: LineParams, integrator: str, s_k: complex, v_k: np.ndarray, per_period,
+                         amplitude: float = 1e-4):
+    """Relative errors of mode k's exponent s_k (1/s, eigenvector v_k (2n,) of the
+    linearised line) and absolute errors of its ζ, stepped from that mode alone (largest
+    angle ``amplitude`` rad) over two periods at each number of steps per period."""
+    n = p.n
+    x0 = (v_k + v_k.conj()).real
+    x0 *= amplitude / np.abs(x0[:n]).max()  # small: the chain is linear to O(amplitude²)
+    A, B = linearised(p)
+    s, V = np.linalg.eig(np.block([[np.zeros((n, n)), np.eye(n)], [A, B]]))
+    W = np.linalg.inv(V)[int(np.argmin(np.abs(s - s_k)))]
     errs_s, errs_zeta = [], []
-    for m in (32, 64, 128):  # steps per period
-        h = 2 * math.pi / abs(s[k]) / m
+    for m in per_period:
+        h = 2 * math.pi / abs(s_k) / m
         c = [W @ x0]
         fl = FlyLine(p, integrator=integrator, dt=h, newton_tol=1e-14, newton_max_iter=30)
         fl.advance(LineState(0.0, x0[:n], x0[n:]), 2 * m * h, TipTrajectory.fixed((0.0, 0.0)),
                    on_step=lambda t, phi, dphi: c.append(W @ np.concatenate((phi, dphi))))
         c = np.asarray(c)
         s_h = np.mean(np.log(c[1:] / c[:-1])) / h  # the mode's exponent, stepped
-        errs_s.append(abs(s_h - s[k]) / abs(s[k]))
-        errs_zeta.append(abs(-s_h.real / abs(s_h) + s[k].real / abs(s[k])))
-    assert order(errs_s[1], errs_s[2]) == pytest.approx(expect, abs=BAND), errs_s
-    assert order(errs_zeta[1], errs_zeta[2]) == pytest.approx(expect, abs=BAND), errs_zeta
-    assert errs_zeta[2] < 1e-4  # ζ = 0.0404 to 0.25 %
+        errs_s.append(abs(s_h - s_k) / abs(s_k))
+        errs_zeta.append(abs(-s_h.real / abs(s_h) + s_k.real / abs(s_k)))
+    return errs_s, errs_zeta
+
+
+def test_a_leader_with_its_own_eta_vibrates_at_its_own_damping_ratio():
+    """A stiff line (EI 1e-3 N·m², η 5 ms) ending in a leader 10⁴ times softer with its own
+    η = 1 ms: the leader's modes keep their strain energy in the leader, so they decay at
+    ζ = η_leader ω / 2 (the line's η there would be 5×). Kelvin–Voigt dissipates the
+    η-weighted strain energy: ζ = (ω/2) xᵀCx / xᵀKx over the undamped mode x, to first
+    order in ζ (non-proportional damping couples the modes at O(ζ) relative), and the
+    stepped mode's exponent converges to its own at SDIRK2's order 2."""
+    nl = nd = 8
+    n = nl + nd
+    EI = np.concatenate((np.full(nl, 1e-3), np.full(nd, 1e-7)))
+    kw = dict(air=False, g=0.0, EI=EI, eta=5e-3, n_leader=nd)
+    p = LineParams(np.full(n, 1.0 / n), np.full(n, R), leader_eta=1e-3, **kw)
+    assert p.uniform_eta is None
+    fl = FlyLine(p)
+    A, B = linearised(p)
+    s, V = np.linalg.eig(np.block([[np.zeros((n, n)), np.eye(n)], [A, B]]))
+    w2, X = np.linalg.eig(-A)  # undamped: K x = ω² M x
+    elastic = [k for k in np.argsort(np.abs(s)) if s[k].imag > 1.0]
+    for k in elastic[:3]:
+        om = abs(s[k])
+        zeta = -s[k].real / om
+        x = X[:, int(np.argmin(np.abs(np.sqrt(np.abs(w2.real)) - om)))].real
+        energy = float(x @ fl.damping @ x) / float(x @ fl.stiffness @ x)  # the η its strain sees
+        assert zeta / (om / 2) == pytest.approx(energy, rel=zeta)
+        assert zeta / (om / 2) == pytest.approx(1e-3, rel=0.01)  # the leader's, not the line's 5 ms
+    one = LineParams(np.full(n, 1.0 / n), np.full(n, R), **kw)  # no leader_eta: the line's η everywhere
+    s1 = np.linalg.eigvals(np.block([[np.zeros((n, n)), np.eye(n)], [*linearised(one)]]))
+    k1 = [k for k in np.argsort(np.abs(s1)) if s1[k].imag > 1.0][0]
+    # (exact in the semi-discrete line; 1e-6: the eigensolver on a 10⁴ stiffness contrast)
+    assert -s1[k1].real / abs(s1[k1]) == pytest.approx(5e-3 * abs(s1[k1]) / 2, rel=1e-6)
+    k = elastic[0]  # ω = 1.27 rad/s, ζ = 6.4e-4
+    # 1e-6 rad: a leader without tension bends nonlinearly at O(amplitude² · contrast)
+    errs_s, errs_zeta = _stepped_mode_errors(p, "sdirk2", s[k], V[:, k], (16, 32, 64), amplitude=1e-6)
+    assert order(errs_s[1], errs_s[2]) == pytest.approx(2.0, abs=BAND), errs_s
+    # ζ this light (6e-4) is stepped at order 3 here (SDIRK2's leading error is in the
+    # frequency); at least 2, and the stepped decay is the leader's: within 1 % of its ζ
+    assert order(errs_zeta[1], errs_zeta[2]) >= 2.0 - BAND, errs_zeta
+    assert errs_zeta[2] < 0.01 * (-s[k].real / abs(s[k]))

@@ -100,7 +100,7 @@ class Dirk:
         status, k, its, peak, t_bad = line.cmod.dirk_window(
             line.kc, y, works, S, E, np.ascontiguousarray(tip._t, dtype=float),
             np.ascontiguousarray(tip._c, dtype=float), tip._tol, Am, b, c,
-            line.eta, self.newton_tol, self.newton_max_iter)
+            self.newton_tol, self.newton_max_iter)
         line.n_newton += its
         if status == 3:
             tip(t_bad)  # raises TipRangeError naming the time
@@ -199,8 +199,7 @@ class Dirk:
         else:
             M, hf = line.mass_matrix(z.real, z.imag), h
             if line.bending:  # Newton matrix (M + hγ C + (hγ)² K) for δφ̇, δφ = r_φ + hγ δφ̇
-                eta = line.eta
-                cf, info = lapack().dpotrf(M + (g * eta + g * g) * line.stiffness, lower=0, clean=0, overwrite_a=0)
+                cf, info = lapack().dpotrf(M + line.newton_bending(g), lower=0, clean=0, overwrite_a=0)
                 if info != 0:
                     raise NonFiniteState(t + h, bad_element(y[:n], y[n:]), "Newton matrix singular")
         ks: list[np.ndarray] = []
@@ -281,7 +280,7 @@ class Dirk:
         y_out, w_out = np.empty(2 * n), np.empty(3)
         status, its = line.cmod.dirk_step(line.kc, np.ascontiguousarray(y, dtype=float),
                                           np.ascontiguousarray(works, dtype=float), h, Am, b,
-                                          tv, ta, line.eta, self.newton_tol, self.newton_max_iter,
+                                          tv, ta, self.newton_tol, self.newton_max_iter,
                                           y_out, w_out, bool(carry))
         line.n_newton += its
         if status == 2:

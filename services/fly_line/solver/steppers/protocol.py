@@ -33,9 +33,9 @@ class LineSystem(Protocol):
     def stiffness(self) -> np.ndarray:
         """K (n, n) N·m/rad: the springs' stiffness in the angles."""
 
-    @property
-    def eta(self) -> float:
-        """The dampers' time constant η (s): damping = η K."""
+    def newton_bending(self, g: float) -> np.ndarray:
+        """hγ C + (hγ)² K (n, n) for ``g`` = hγ (s): the springs' and dampers' share of the
+        implicit steps' Newton matrix (C the dampers' matrix, η K with one η)."""
 
     @property
     def kc(self) -> object | None:

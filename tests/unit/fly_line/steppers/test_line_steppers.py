@@ -29,7 +29,9 @@ class Oscillators:
     n = property(lambda self: self.K.shape[0])
     bending = property(lambda self: True)  # the springs K: the "bending" Newton matrix is then exact
     stiffness = property(lambda self: self.K)
-    eta = property(lambda self: 0.0)
+
+    def newton_bending(self, g):
+        return (g * g) * self.K  # no dampers
     kc = property(lambda self: None)  # no compiled kernels: the numpy reference steps it
 
     def deriv(self, y, at, vt):
