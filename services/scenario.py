@@ -242,7 +242,7 @@ def _check_line_profile(val: _Findings, raw: Mapping[str, Any], line: dict[str, 
 def _check_line_physics(val: _Findings, line: Mapping[str, Any]) -> None:
     """The opt-in line keys must make sense together (each given key must do something)."""
     if "leader_length" not in line:
-        for k in ("leader_diameter", "leader_density", "leader_EI"):
+        for k in ("leader_diameter", "leader_density", "leader_EI", "leader_eta"):
             if k in line:
                 raise val.fail(f"line.{k}", "needs line.leader_length (there is no leader without it)")
     if line.get("fly_drag_area", 0.0) > 0.0 and line.get("fly_mass", 0.0) <= 0.0:

@@ -289,6 +289,9 @@ class Line(Struct, **_TABLE):
     leader_density: real(0.0, 1e5, "kg/m³", "leader density; needs leader_length",
                          lo_open=True) | UnsetType = UNSET
     leader_EI: real(0.0, MAX_LINE_EI, "N·m²", "leader bending stiffness; needs leader_length") | UnsetType = UNSET
+    # the leader's own bending damping
+    leader_eta: real(0.0, 1.0, "s", "the leader's Kelvin–Voigt retardation time; needs leader_length; "
+                     "absent: line.eta") | UnsetType = UNSET
     fly_mass: real(0.0, 1.0, "kg", "a point-mass fly at the free end") | UnsetType = UNSET
     fly_drag_area: real(0.0, 1.0, "m²", "the fly's C_D·A; > 0 needs fly_mass > 0") | UnsetType = UNSET
     stations: Annotated[list[LineStation], Meta(min_length=2, max_length=MAX_SECTIONS + 1, description=(

@@ -428,8 +428,8 @@ def format_report(rep: ConvergenceReport) -> str:
 #: a shipped, checked scenario for all of them is at a resolution `castsim converge`
 #: found converged (for that scenario's design).
 RESOLUTION_KEYS = ("line.n_elements", "line.dt", "line.integrator", "line.EI", "line.eta", "line.leader_length",
-                   "line.leader_EI", "line.fly_mass", "rod.model", "rod.n_elements", "rod.dt", "rod.integrator",
-                   "coupling.window", "coupling.scheme")
+                   "line.leader_EI", "line.leader_eta", "line.fly_mass", "rod.model", "rod.n_elements", "rod.dt",
+                   "rod.integrator", "coupling.window", "coupling.scheme")
 #: The shipped scenarios and coupling schemes whose convergence is checked (README, "Convergence").
 CHECKED = (("flexible", "one-way"), ("flexible-regularised", "one-way"), ("flexible-regularised", "implicit"),
            ("rigid", "one-way"), ("cast1", "implicit"))

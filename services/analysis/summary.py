@@ -281,7 +281,8 @@ def json_safe(obj: Any) -> Any:
 def _line_physics(line) -> str:
     """The opt-in line physics given (issue 12), e.g. ", EI 0.001 N·m², leader 2.7 m"; "" for Robson's chain."""
     parts = [f"{label} {line[k]:g} {unit}" for k, label, unit in (
-        ("EI", "EI", "N·m²"), ("eta", "η", "s"), ("leader_length", "leader", "m"), ("fly_mass", "fly", "kg"))
+        ("EI", "EI", "N·m²"), ("eta", "η", "s"), ("leader_length", "leader", "m"),
+        ("leader_eta", "leader η", "s"), ("fly_mass", "fly", "kg"))
         if k in line]
     if "stations" in line:   # a line by stations (services/designer/line_stations.py)
         parts.insert(0, f"{len(line['stations'])} stations" + (f", AFTM {line['aftm']}" if "aftm" in line else ""))

@@ -48,13 +48,14 @@ TIP_TOL = 1e-3  # m/s: RK4 tip-sampling tolerance on the velocity change per ste
 
 LINE_KEYS = ("length", "n_elements", "level_length", "r_level", "r_end", "density", "rho_air",
              "Cs", "rotational_inertia", "air", "integrator", "dt", "EI", "eta", "leader_length",
-             "leader_diameter", "leader_density", "leader_EI", "fly_mass", "fly_drag_area", "aftm", "taper",
+             "leader_diameter", "leader_density", "leader_EI", "leader_eta", "fly_mass", "fly_drag_area", "aftm",
+             "taper",
              "stations", "E", "leader_stations", "leader_E", "initial_angle_deg")
 #: The opt-in physics keys (issue 12), absent = Robson's chain: (lower bound, open?, upper
 #: bound) each, the ranges of the scenario's key table (services/scenario.py).
 PHYSICS_KEYS = {"EI": (0.0, False, MAX_LINE_EI), "eta": (0.0, False, 1.0), "leader_length": (0.0, True, 20.0),
                 "leader_diameter": (0.0, True, 0.01), "leader_density": (0.0, True, 1e5),
-                "leader_EI": (0.0, False, MAX_LINE_EI), "fly_mass": (0.0, False, 1.0),
+                "leader_EI": (0.0, False, MAX_LINE_EI), "leader_eta": (0.0, False, 1.0), "fly_mass": (0.0, False, 1.0),
                 "fly_drag_area": (0.0, False, 1.0)}
 INTEGRATORS = ("rk4", "adaptive", "sdirk2", "sdirk3", "midpoint")
 MAX_ELEMENTS = MAX_LINE_ELEMENTS  # the scenario's range, enforced again: a Configure comes from the network
@@ -114,7 +115,7 @@ def _check_physics(v: Mapping[str, Any]) -> None:
     def bad(key: str, why: str) -> AdapterError:
         return AdapterError(f"section.{key}: {why}", field=f"section.{key}", code="validation")
     if "leader_length" not in v:
-        for k in ("leader_diameter", "leader_density", "leader_EI"):
+        for k in ("leader_diameter", "leader_density", "leader_EI", "leader_eta"):
             if k in v:
                 raise bad(k, "needs leader_length (there is no leader without it)")
     if v.get("fly_drag_area", 0.0) > 0.0 and v.get("fly_mass", 0.0) <= 0.0:
@@ -126,13 +127,15 @@ def _check_physics(v: Mapping[str, Any]) -> None:
 def physics_kwargs(v: Mapping[str, Any]) -> dict[str, Any]:
     """`LineParams.tapered` keywords for the opt-in keys present in ``v`` (none = Robson's
     chain, exactly). A leader without diameter/density/EI gets the documented nylon
-    leader's (`presets.LEADER_*`)."""
+    leader's (`presets.LEADER_*`); without leader_eta, the line's eta."""
     kw = {k: v[k] for k in ("EI", "eta", "fly_mass", "fly_drag_area") if k in v}
     if "leader_length" in v:
         kw.update(leader_length=v["leader_length"],
                   leader_diameter=v.get("leader_diameter", presets.LEADER_DIAMETER),
                   leader_density=v.get("leader_density", presets.LEADER_DENSITY),
                   leader_EI=v.get("leader_EI", presets.LEADER_EI))
+        if "leader_eta" in v:
+            kw["leader_eta"] = v["leader_eta"]
     return kw
 
 

@@ -42,3 +42,13 @@ def test_converge_takes_two_levels_by_itself_where_h4_would_pass_the_element_bou
     code, out, err = castsim.run(*args, "--set", "line.n_elements=20", timeout=180)
     doc = json.loads(out.splitlines()[-1])
     assert doc["ok"] and doc["levels"] == 3 and not any("two levels" in n for n in doc["notes"]), doc
+
+
+def test_a_bad_leader_eta_is_one_line_naming_the_key_and_exit_2(castsim):
+    for bad, why in (("-1e-3", "must be >= 0"), ("nan", "must be finite"), ("fast", "must be a number")):
+        code, out, err = castsim.run("run", "--check", "--set", f"line.leader_eta={bad}", timeout=60)
+        assert code == 2 and out == "", (bad, code, err)
+        assert len(err.strip().splitlines()) == 1 and "line.leader_eta" in err and why in err, err
+    code, out, err = castsim.run("run", "rigid-paper", "--check", "--set", "line.leader_eta=1e-3", timeout=60)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err   # Robson's chain: no leader to damp
+    assert "line.leader_eta" in err and "needs line.leader_length" in err, err

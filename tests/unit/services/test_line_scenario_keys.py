@@ -107,6 +107,10 @@ BAD = [
     ({"line.leader_diameter": 3e-4}, "line.leader_diameter"),   # without leader_length
     ({"line.leader_density": 1140.0}, "line.leader_density"),
     ({"line.leader_EI": 1e-6}, "line.leader_EI"),
+    ({"line.leader_eta": 1e-3}, "line.leader_eta"),            # without leader_length
+    ({"line.leader_length": 2.7, "line.leader_eta": -1e-3}, "line.leader_eta"),
+    ({"line.leader_length": 2.7, "line.leader_eta": float("nan")}, "line.leader_eta"),
+    ({"line.leader_length": 2.7, "line.leader_eta": "1 ms"}, "line.leader_eta"),
     ({"line.leader_length": 2.7, "line.leader_diameter": 0.0}, "line.leader_diameter"),
     ({"line.fly_drag_area": 2e-5}, "line.fly_drag_area"),    # without fly_mass
     ({"line.fly_mass": -1e-4}, "line.fly_mass"),
