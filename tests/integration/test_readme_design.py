@@ -85,6 +85,33 @@ def test_the_stiff_tip_differs_only_in_its_tip_top_diameter():
     assert doc["ok"] and doc["scenario"] == BASE and doc["levels"] == 3
 
 
+PHYSICAL = "taper-9ft-5wt-physical"
+
+
+def test_the_physical_variants_are_the_pair_with_only_the_line_changed():
+    """taper-9ft-5wt-physical(-stiff-tip) are the walk-through's pair with the line's physical
+    damping and stiffness (η, the leader's η, the stations' EI) at more elements, and nothing
+    else changed; their shipped converge file is of that resolution and says what it found."""
+    docs = {n: tomllib.loads((DESIGNER / f"{n}.toml").read_text())
+            for n in (BASE, STIFF, PHYSICAL, f"{PHYSICAL}-stiff-tip")}
+    for reg, phys in ((BASE, PHYSICAL), (STIFF, f"{PHYSICAL}-stiff-tip")):
+        a, b = docs[reg], docs[phys]
+        assert (a["line"]["eta"], b["line"]["eta"], b["line"]["leader_eta"]) == (0.05, 0.005, 1e-3)
+        assert b["line"]["n_elements"] > a["line"]["n_elements"]
+        for doc in (a, b):
+            for k in ("eta", "leader_eta", "n_elements"):
+                doc["line"].pop(k, None)
+            for st in doc["line"]["stations"]:
+                del st["EI"]
+            del doc["run"]["name"], doc["run"]["description"]
+        assert a == b, (reg, phys)
+    doc = json.loads((DESIGNER / f"{PHYSICAL}.converge.json").read_text())
+    assert doc["ok"] and doc["scenario"] == PHYSICAL and doc["levels"] == 2
+    assert doc["refinement"]["line.n_elements"]["base"] == 480
+    header = (DESIGNER / f"{PHYSICAL}.toml").read_text().split("[run]")[0]
+    assert ("NOT CONVERGED" in header) == (doc["verdict"] == "not converged"), doc["verdict"]
+
+
 @pytest.mark.walkthrough
 def test_design_a_rod_walkthrough_as_shown(tmp_path):
     """The walk-through exactly as shown, in under 5 minutes of commands; the printed table
