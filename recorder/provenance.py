@@ -145,7 +145,8 @@ def describe_builtin(scenario: Any, role: str) -> str:
     if role == "line":
         ln = scenario.line
         physics = "".join(f", {label} {float(ln[k]):g} {unit}" for k, label, unit in (
-            ("EI", "EI", "N·m²"), ("eta", "eta", "s"), ("leader_length", "leader", "m"), ("fly_mass", "fly", "kg"))
+            ("EI", "EI", "N·m²"), ("eta", "eta", "s"), ("leader_length", "leader", "m"),
+            ("leader_eta", "leader eta", "s"), ("fly_mass", "fly", "kg"))
             if ln.get(k))
         return (f"fly_line, {ln.get('n_elements')} elements, {float(ln.get('length', 0)):g} m, "
                 f"{ln.get('integrator')} dt {format_dt(ln.get('dt', 0))}{physics or ', Robson chain'}")

@@ -32,16 +32,16 @@ class Range(NamedTuple):
 
 
 # The line's bending rate in the loop: the viscous moment η·κ̇ is 1.4–4× the elastic one at
-# η = 50 ms (issue 21), so |κ̇/κ| ≈ 28–80 1/s; widened to 20–300 1/s for the turn-over.
-# A Kelvin–Voigt η has the loss factor tan δ = ω·η, so η = tan δ / ω.
-_RATE = (20.0, 300.0)  # 1/s
+# η = 50 ms, so |κ̇/κ| ≈ 28–80 1/s: 30–80 1/s (docs/README-solvers.md, "The line's physical
+# damping"). A Kelvin–Voigt η has the loss factor tan δ = ω·η, so η = tan δ / ω.
+_RATE = (30.0, 80.0)  # 1/s
 _TAN_PVC = (0.1, 0.5)      # plasticised PVC / polyurethane coatings near room temperature
 _TAN_NYLON = (0.02, 0.1)   # nylon 6,6 monofilament, dry to humid
 
 
-def _eta_range() -> tuple[float, float]:
-    """η (s) from the loss factors and rates above: the nylon leader's low end to the PVC line's high."""
-    return _TAN_NYLON[0] / _RATE[1], _TAN_PVC[1] / _RATE[0]
+def _eta_range(tan: tuple[float, float]) -> tuple[float, float]:
+    """η (s) of the loss factors ``tan`` (lo, hi) at the rates above: tan δ / ω."""
+    return tan[0] / _RATE[1], tan[1] / _RATE[0]
 
 
 def _leader_ei(E: float, d: float = 0.35e-3) -> float:
@@ -69,12 +69,18 @@ RANGES: dict[str, Range] = {
             "E π d⁴/64 at the shipped leader_diameter 0.35 mm with nylon monofilament E = 2-4 GPa "
             "(measured-cast.md)")),
     "line.eta": Range(
-        *_eta_range(), "s", scale="log", regulariser=True, source=(
-            "η = tan δ / ω: typical loss factors tan δ 0.1-0.5 of plasticised PVC/polyurethane "
-            "(line) and 0.02-0.1 of nylon 6,6 (leader; Sepe, Dynamic Mechanical Analysis for Plastics "
-            "Engineering, 1998) at the loop's bending rates 20-300 1/s (viscous 1.4-4× "
-            "elastic at 50 ms); one key for line and leader. The default flexible ships 5 ms "
+        *_eta_range(_TAN_PVC), "s", scale="log", regulariser=True, source=(
+            "the line's η = tan δ / ω: typical loss factors tan δ 0.1-0.5 of plasticised PVC/polyurethane "
+            "coats (Sepe, Dynamic Mechanical Analysis for Plastics Engineering, 1998; Menard, Dynamic "
+            "Mechanical Analysis) at the loop's bending rates 30-80 1/s (viscous 1.4-4× elastic at "
+            "50 ms); the leader's too where line.leader_eta is absent. The default flexible ships 5 ms "
             "(tan δ 0.25 at 50 1/s); flexible-regularised's 50 ms is a regulariser")),
+    "line.leader_eta": Range(
+        *_eta_range(_TAN_NYLON), "s", scale="log", source=(
+            "the nylon leader's η = tan δ / ω: loss factors tan δ 0.02-0.1 of nylon 6,6 monofilament "
+            "(dry ≈ 0.02-0.03, water-conditioned 0.05-0.1; Sepe 1998, Menard) at the loop's 30-80 1/s. "
+            "The default flexible ships 1 ms; a scenario without the key damps its leader at line.eta "
+            "and an ensemble holds it there (tied to line.eta)")),
     "line.Cs": Range(
         0.0025, 0.02, "", source=(
             "skin friction on the wetted area (F = Cs ρ π r L v²): the paper's 0.005 (errata.md); "

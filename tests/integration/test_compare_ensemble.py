@@ -25,7 +25,7 @@ def _arr(values) -> np.ndarray:
 
 
 # the default's physical line on every design (rigid ships the regularised one): only the rod differs
-LINE = ("--set", "line.EI=1e-4", "--set", "line.eta=0.005")
+LINE = ("--set", "line.EI=1e-4", "--set", "line.eta=0.005", "--set", "line.leader_eta=0.001")
 COARSE = ("--duration", "0.5", "--set", "line.n_elements=40", "--set", "rod.n_elements=10", *LINE)
 N = 2   # input sets: "higher" needs the difference beyond the error in both
 

@@ -29,6 +29,9 @@ def test_show_names_the_regularised_option_s_eta_a_regulariser_and_the_default_s
     assert "η = 5 ms" in out.split("[run]")[0]
     eta = next(line for line in out.splitlines() if line.startswith("#   line.eta = "))
     assert eta.startswith("#   line.eta = 0.005 s  (plausible"), eta
+    leader = next(line for line in out.splitlines() if line.startswith("#   line.leader_eta = "))
+    assert leader.startswith("#   line.leader_eta = 0.001 s  (plausible 0.00025–0.00333 s, log; the nylon"), leader
+    assert "Sepe" in leader and "[outside" not in leader
 
 
 def test_converge_takes_two_levels_by_itself_where_h4_would_pass_the_element_bound(castsim):

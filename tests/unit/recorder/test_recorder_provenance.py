@@ -27,7 +27,8 @@ def test_builtin_participants_and_coupling_are_described():
     assert prov.describe_builtin(flex, "rod") == "rod_fe, 30 elements, generalized-alpha rho_inf 0.9 dt 1/3 ms"
     assert prov.describe_builtin(load_scenario("rigid"), "rod") == "rigid_rod, analytic, length 2.69 m"
     assert prov.describe_builtin(flex, "line") == \
-        "fly_line, 960 elements, 10 m, sdirk2 dt 1/3 ms, EI 0.0001 N·m², eta 0.005 s, leader 2.7 m, fly 0.0001 kg"
+        "fly_line, 960 elements, 10 m, sdirk2 dt 1/3 ms, EI 0.0001 N·m², eta 0.005 s, leader 2.7 m, " \
+        "leader eta 0.001 s, fly 0.0001 kg"
     assert prov.describe_builtin(load_scenario("flexible-regularised"), "line") == \
         "fly_line, 120 elements, 10 m, sdirk2 dt 1/3 ms, EI 0.001 N·m², eta 0.05 s, leader 2.7 m, fly 0.0001 kg"
     assert prov.describe_builtin(load_scenario("rigid-paper"), "line") == \

@@ -9,7 +9,7 @@ from castsim.services.designer.uncertainty import RANGES, range_line, value
 from castsim.services.fly_line.adapter import FlyLineAdapter
 from castsim.services.scenario import load_scenario
 
-PHYSICAL = ("line.EI", "line.eta", "line.leader_EI")
+PHYSICAL = ("line.EI", "line.eta", "line.leader_EI", "line.leader_eta")
 
 
 def test_the_default_is_the_physical_line_and_the_regularised_option_differs_only_there():
@@ -20,8 +20,10 @@ def test_the_default_is_the_physical_line_and_the_regularised_option_differs_onl
     assert (phys.rod, phys.drive, phys.coupling, phys.duration) == (flex.rod, flex.drive, flex.coupling,
                                                                     flex.duration)
     changed = {k for k in flex.line.keys() | phys.line.keys() if flex.line.get(k) != phys.line.get(k)}
-    assert changed == {"EI", "eta", "n_elements"}
-    assert (phys.line["EI"], phys.line["eta"], phys.line["n_elements"]) == (1e-4, 5e-3, 960)
+    assert changed == {"EI", "eta", "leader_eta", "n_elements"}
+    assert (phys.line["EI"], phys.line["eta"], phys.line["leader_eta"], phys.line["n_elements"]) == \
+        (1e-4, 5e-3, 1e-3, 960)
+    assert "leader_eta" not in flex.line   # its leader at its line's regulariser
 
 
 @pytest.mark.parametrize("name", PHYSICAL)
@@ -39,7 +41,8 @@ def test_the_line_it_builds_carries_that_damping_and_stiffness():
     a = FlyLineAdapter()
     a.configure(sc.configure("test", "line"))
     p = a.line.params
-    assert p.eta == 5e-3 and p.EI.max() == pytest.approx(1e-4)
+    assert p.eta == 5e-3 and p.EI.max() == pytest.approx(1e-4) and p.leader_eta == 1e-3
+    assert p.uniform_eta is None and p.element_eta[-1] == 1e-3 and p.element_eta[0] == 5e-3
     assert p.n > 960 and a.line.integrator == "sdirk2"   # the leader adds its own elements
 
 

@@ -76,6 +76,22 @@ def test_default_inputs_leave_out_the_regularisers_and_the_fixed():
     d = ens.default_inputs()
     assert "line.EI" not in d and "line.eta" not in d and "line.drag_scale" not in d
     assert {"line.Cs", "line.rho_air", "line.fly_mass", "line.fly_drag_area", "rod.braking"} <= set(d)
+    assert "line.leader_eta" in d   # nylon's own range, no regulariser: drawn by default
+
+
+def test_the_leaders_eta_is_drawn_where_the_scenario_sets_it_and_held_at_line_eta_where_not():
+    """A scenario without line.leader_eta damps its leader at line.eta; an ensemble keeps it
+    so (held, as any key the scenario leaves out) instead of moving a regularised leader to
+    nylon's unconverged values; with the key, the draw sets it."""
+    names = ["line.leader_eta", "line.Cs"]
+    u = ens.draw(names, 4, seed=3)
+    assert np.all((u[:, 0] >= 2.5e-4) & (u[:, 0] <= 3.34e-3))
+    sc = load_scenario("flexible-regularised")
+    assert "leader_eta" not in sc.line
+    ov, held = ens.overrides(sc, names, u[0])
+    assert held == ["line.leader_eta"] and ov == {"line.Cs": u[0, 1]}
+    ov, held = ens.overrides(sc.with_overrides({"line.leader_eta": 1e-3}), names, u[0])
+    assert held == [] and ov == {"line.leader_eta": u[0, 0], "line.Cs": u[0, 1]}
 
 
 def test_overrides_put_a_set_on_a_scenario_braking_as_zeta_times_critical():

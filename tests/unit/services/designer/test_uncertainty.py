@@ -14,7 +14,7 @@ from castsim.services.scenario_model import KEYS
 REPO = Path(__file__).resolve().parents[4]
 #: issue 21 item 2's list: line and leader EI and damping, normal and tangential drag (scale),
 #: air density, the fly's drag area and mass, rod damping and braking
-LISTED = ("line.EI", "line.leader_EI", "line.eta", "line.drag_scale", "line.Cs", "line.rho_air",
+LISTED = ("line.EI", "line.leader_EI", "line.eta", "line.leader_eta", "line.drag_scale", "line.Cs", "line.rho_air",
           "line.fly_drag_area", "line.fly_mass", "rod.damping_ratio", "rod.braking")
 
 
@@ -43,7 +43,8 @@ def test_the_shipped_values_lie_in_their_ranges_unless_flagged_regulariser(scena
         seen += 1
         inside = r.lo <= v <= r.hi
         assert inside != r.regulariser, (name, v, r.lo, r.hi, r.regulariser)   # the flag is true
-    assert seen == (len(RANGES) if scenario != "rigid" else len(RANGES) - 2)   # rigid: no rod.*
+    absent = (2 if scenario == "rigid" else 0) + ("leader_eta" not in s.line)   # rigid: no rod.*
+    assert seen == len(RANGES) - absent
     assert RANGES["line.eta"].regulariser and value("line.eta", s) == 0.05
 
 
@@ -51,6 +52,7 @@ def test_every_value_of_the_default_lies_in_its_plausible_range():
     s = load_scenario("flexible")
     values = {name: value(name, s) for name in RANGES}
     assert None not in values.values() and values["line.eta"] == 5e-3 and values["line.EI"] == 1e-4
+    assert values["line.leader_eta"] == 1e-3
     assert all(RANGES[n].lo <= v <= RANGES[n].hi for n, v in values.items()), values
 
 
