@@ -10,11 +10,12 @@ from castsim.recorder.reader import Recording
 from castsim.services.launcher import launch_in_process
 from castsim.services.scenario import load_scenario
 
-SHORT = {"run.duration": 0.06}   # through the stroke: the leader bends
+#: into the stroke (60 ms), the leader bending; numpy's dense Newton matrix on a coarser line
+RUN = {"compiled": {"run.duration": 0.06}, "numpy": {"run.duration": 0.06, "line.n_elements": 30}}
 
 
 def _cast(tmp_path, name: str, overrides: dict) -> dict[str, np.ndarray]:
-    sc = load_scenario("flexible-regularised").with_overrides({**SHORT, **overrides})
+    sc = load_scenario("flexible-regularised").with_overrides(overrides)
     path = tmp_path / f"{name}.mcap"
     launch_in_process(sc, run=name, out=path)
     rec = Recording.open(path)
@@ -28,10 +29,11 @@ def _cast(tmp_path, name: str, overrides: dict) -> dict[str, np.ndarray]:
 def test_unset_leader_eta_is_the_cast_of_the_lines_eta_bit_for_bit(tmp_path, monkeypatch, kernels):
     monkeypatch.setenv("CASTSIM_KERNELS", kernels)
     eta = load_scenario("flexible-regularised").line["eta"]
-    unset = _cast(tmp_path, "unset", {})
-    same = _cast(tmp_path, "same", {"line.leader_eta": eta})
+    short = RUN[kernels]
+    unset = _cast(tmp_path, "unset", short)
+    same = _cast(tmp_path, "same", {**short, "line.leader_eta": eta})
     assert unset.keys() == same.keys() and len(unset["shape.t"]) >= 10
     for k in unset:
         np.testing.assert_array_equal(unset[k], same[k], err_msg=k)
-    own = _cast(tmp_path, "own", {"line.leader_eta": 1e-3})
+    own = _cast(tmp_path, "own", {**short, "line.leader_eta": 1e-3})
     assert not np.array_equal(own["shape.nodes"], unset["shape.nodes"])   # the key reaches the solver
