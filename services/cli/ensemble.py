@@ -73,8 +73,8 @@ def add_sampling_arguments(g) -> None:
                    help="lhs: Latin hypercube (default); sobol: scrambled Sobol (balanced at a power of two)")
     g.add_argument("--inputs", default=None, metavar="NAME,...",
                    help="the inputs to sample (default: every input with a scenario key but the regularisers "
-                        "line.EI and line.eta, whose plausible values the shipped resolution does not converge; "
-                        "'all' adds them)")
+                        "line.EI and line.eta and the leader's line.leader_eta, whose plausible values the shipped "
+                        "resolution does not all converge; 'all' adds them)")
     g.add_argument("--numerical", default="refine", metavar="refine|none|FILE",
                    help="the numerical error a difference must exceed: refine (default: each design's input set 0 "
                         "also run refined as castsim converge does), a `castsim converge --json` FILE, or none")

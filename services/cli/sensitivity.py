@@ -47,7 +47,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--levels", type=_levels, default=4, metavar="L", help="grid levels per input (even; default 4)")
     p.add_argument("--seed", type=int, default=0, help="the design's seed (default 0; in the JSON)")
     p.add_argument("--inputs", default=None, metavar="NAME,...",
-                   help="the inputs (default: every input with a scenario key but the regularisers; 'all' adds them)")
+                   help="the inputs (default: every input with a scenario key but the regularisers and "
+                        "line.leader_eta, as ensembles; 'all' adds them)")
     from castsim.services.cli.ensemble import add_cast_options
     add_cast_options(p, "cast")
     p.add_argument("-f", "--force", action="store_true", help="overwrite recordings in --out-dir")

@@ -37,9 +37,10 @@ def sampleable() -> list[str]:
 
 
 def default_inputs() -> list[str]:
-    """`sampleable` without the regularisers: their plausible values are not converged at the
-    shipped resolution (uncertainty.py), so by default they stay at the scenario's value."""
-    return [n for n in sampleable() if not RANGES[n].regulariser]
+    """`sampleable` without the regularisers and the inputs not `Range.resolved`: their plausible
+    values are not all converged at the shipped resolution (uncertainty.py), so by default they
+    stay at the scenario's value."""
+    return [n for n in sampleable() if not RANGES[n].regulariser and RANGES[n].resolved]
 
 
 def _engine(sampler: str, d: int, seed: int):

@@ -8,7 +8,8 @@ validated scenario as a number in the range's unit (``rod.braking = "critical"``
 or in its logarithm. An input with `Range.regulariser` has a shipped option whose value was
 chosen for numerics, outside the physical range (`flexible-regularised`); a value outside is
 shown as a *regulariser*, and ensembles do not sample it by default (the soft end of its range
-is not converged at the shipped resolutions). docs/README-solvers.md, "Unmeasured inputs", has the table.
+is not converged at the shipped resolutions); nor one with `Range.resolved` False (its value
+is physical, the soft end of its range not converged). docs/README-solvers.md, "Unmeasured inputs", has the table.
 """
 from __future__ import annotations
 
@@ -29,6 +30,7 @@ class Range(NamedTuple):
     regulariser: bool = False    # a shipped option's value is chosen for numerics, outside [lo, hi]
     fixed: float | None = None   # not a scenario key: the value the model uses
     quantity: str = ""           # what the range measures when it is not the key's value itself
+    resolved: bool = True        # False: the shipped resolution does not converge the range's soft end
 
 
 # The line's bending rate in the loop: the viscous moment η·κ̇ is 1.4–4× the elastic one at
@@ -79,8 +81,9 @@ RANGES: dict[str, Range] = {
         *_eta_range(_TAN_NYLON), "s", scale="log", source=(
             "the nylon leader's η = tan δ / ω: loss factors tan δ 0.02-0.1 of nylon 6,6 monofilament "
             "(dry ≈ 0.02-0.03, water-conditioned 0.05-0.1; Sepe 1998, Menard) at the loop's 30-80 1/s. "
-            "The default flexible ships 1 ms; a scenario without the key damps its leader at line.eta "
-            "and an ensemble holds it there (tied to line.eta)")),
+            "The default flexible ships 1 ms (converged at 960 elements); the soft end 0.25 ms is not "
+            "(fly speed -4.8 %, loop height +2.4 % at h/2), so ensembles hold it unless --inputs names it; "
+            "a scenario without the key damps its leader at line.eta (tied to it)"), resolved=False),
     "line.Cs": Range(
         0.0025, 0.02, "", source=(
             "skin friction on the wetted area (F = Cs ρ π r L v²): the paper's 0.005 (errata.md); "

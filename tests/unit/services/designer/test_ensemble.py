@@ -76,7 +76,8 @@ def test_default_inputs_leave_out_the_regularisers_and_the_fixed():
     d = ens.default_inputs()
     assert "line.EI" not in d and "line.eta" not in d and "line.drag_scale" not in d
     assert {"line.Cs", "line.rho_air", "line.fly_mass", "line.fly_drag_area", "rod.braking"} <= set(d)
-    assert "line.leader_eta" in d   # nylon's own range, no regulariser: drawn by default
+    # physical, but its soft end (0.25 ms) is not converged at the default's 960 elements: held
+    assert "line.leader_eta" not in d and "line.leader_eta" in ens.sampleable()
 
 
 def test_the_leaders_eta_is_drawn_where_the_scenario_sets_it_and_held_at_line_eta_where_not():
