@@ -433,9 +433,6 @@ RESOLUTION_KEYS = ("line.n_elements", "line.dt", "line.integrator", "line.EI", "
 #: The shipped scenarios and coupling schemes whose convergence is checked (README, "Convergence").
 CHECKED = (("flexible", "one-way"), ("flexible-regularised", "one-way"), ("flexible-regularised", "implicit"),
            ("rigid", "one-way"), ("cast1", "implicit"))
-#: How a checked scenario was checked, beyond `castsim converge NAME` (h/4 of a 960-element
-#: line would pass the 2000-element bound of line.n_elements: two levels).
-CHECK_ARGS = {"flexible": " --levels 2"}
 
 
 def _resolution(sc) -> dict[str, Any]:
@@ -450,6 +447,14 @@ def _resolution(sc) -> dict[str, Any]:
     return out
 
 
+def check_args(shipped, scheme: str) -> str:
+    """What `castsim converge NAME` needs beyond the name to check ``shipped`` as it was
+    checked under ``scheme``: its `default_levels` when two (h/4 past a bound), the scheme."""
+    sc = shipped.with_overrides({"coupling.scheme": scheme})
+    levels = "" if default_levels(sc)[0] == 3 else " --levels 2"
+    return levels + ("" if scheme == shipped.coupling.scheme else f" --set coupling.scheme={scheme}")
+
+
 def resolution_note(scenario) -> tuple[bool, str]:
     """(checked, one line): whether ``scenario`` runs at the resolution and line model of a
     shipped scenario found converged, and what the summary says about its metrics."""
@@ -459,8 +464,7 @@ def resolution_note(scenario) -> tuple[bool, str]:
     for name, scheme in CHECKED:
         shipped = load_scenario(name)
         if _resolution(shipped.with_overrides({"coupling.scheme": scheme})) == mine:
-            how = CHECK_ARGS.get(name, "") + ("" if scheme == shipped.coupling.scheme
-                                              else f" --set coupling.scheme={scheme}")
+            how = check_args(shipped, scheme)
             return True, (f"at the resolution of the shipped `{name}` ({scheme}), converged there "
                           f"(`castsim converge {name}{how}`; README, Convergence)")
     from castsim.services.scenario import bends

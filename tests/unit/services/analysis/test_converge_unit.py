@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from castsim.services.analysis.converge import MetricChange, refinement, resolution_note
+from castsim.services.analysis.converge import CHECKED, MetricChange, check_args, default_levels, refinement, resolution_note
 from castsim.services.scenario import load_scenario
 
 
@@ -62,3 +62,17 @@ def test_three_levels_judge_each_refinement_and_the_richardson_error():
 def test_the_summary_says_whether_the_metrics_are_converged(name, over, checked, words):
     ok, note = resolution_note(load_scenario(name).with_overrides(over))
     assert ok is checked and words in note, note
+
+
+def test_the_printed_check_command_is_derived_from_the_scenario_s_levels():
+    """`--levels 2` where `castsim converge` takes two levels by itself (h/4 past a bound),
+    from the scenario's own resolution, not from a table of names."""
+    reg = load_scenario("flexible-regularised")
+    assert check_args(reg, "one-way") == "" and check_args(reg, "implicit") == " --set coupling.scheme=implicit"
+    fine = reg.with_overrides({"line.n_elements": 600})   # 4 x 600 > the 2000-element bound
+    assert check_args(fine, "one-way") == " --levels 2"
+    for name, scheme in CHECKED:
+        sc = load_scenario(name)
+        ok, note = resolution_note(sc.with_overrides({"coupling.scheme": scheme}))
+        two = default_levels(sc.with_overrides({"coupling.scheme": scheme}))[0] == 2
+        assert ok and (f"`castsim converge {name} --levels 2" in note) == two, (name, scheme, note)
