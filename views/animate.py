@@ -134,10 +134,9 @@ def build_animation(rec: Recording, *, every: int = 1, follow: str = "none", zoo
     ``n`` (rod, line, fly and trail, time stamp, the axis limits of `frame_boxes`); the ground
     of the recorded scenario (`castsim.views.framing.recorded_ground`) is a line at its y."""
     from .framing import recorded_ground
-    from .scenario_diff import parse_scenario
 
     frames = cast_frames(rec, every)
-    ground = recorded_ground(parse_scenario(rec.scenario_toml))
+    ground = recorded_ground(rec)
     boxes = frame_boxes(frames, follow=follow, zoom=zoom, ground=ground)
     (x0, x1), (y0, y1) = boxes[0]
     width = 10.0

@@ -7,8 +7,6 @@ Used by ``castsim view``'s follow panel (`castsim.views.html_view`) and ``castsi
 from __future__ import annotations
 
 import math
-from typing import Any
-
 import numpy as np
 
 __all__ = ["FOLLOW", "FOLLOW_BEHIND", "FOLLOW_MIN_SIDE", "ZOOM_MAX", "bounds", "follow_box", "zoom", "recorded_ground"]
@@ -58,13 +56,15 @@ def zoom(box: Box, factor: float, about: tuple[float, float] | None = None) -> B
             [ay + (y0 - ay) / factor, ay + (y1 - ay) / factor])
 
 
-def recorded_ground(scenario: dict[str, Any] | None) -> float:
-    """m: ``environment.ground`` of a recording's flattened scenario
-    (`castsim.views.scenario_diff.parse_scenario`), the model's default where it is absent or
-    not a number in the key's range (a recording is data)."""
+def recorded_ground(rec) -> float:
+    """m: ``environment.ground`` of recording ``rec``'s scenario (`Recording.scenario_toml`,
+    read by `castsim.views.scenario_diff.parse_scenario`), the model's default where it is
+    absent, unreadable or not a number in the key's range (a recording is data)."""
     from castsim.services.scenario_model import GROUND, GROUND_RANGE
 
-    v = (scenario or {}).get("environment.ground", GROUND)
+    from .scenario_diff import parse_scenario
+
+    v = (parse_scenario(rec.scenario_toml) or {}).get("environment.ground", GROUND)
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and GROUND_RANGE[0] <= v <= GROUND_RANGE[1]):
         return GROUND
     return float(v)

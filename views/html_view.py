@@ -34,7 +34,6 @@ from castsim.services.scenario_model import GROUND
 
 from .framing import FOLLOW_BEHIND, follow_box, recorded_ground
 from .framing import bounds as _bounds
-from .scenario_diff import parse_scenario
 
 __all__ = ["FPS", "MAX_FRAMES", "FOLLOW_BEHIND", "MeasuredPoint", "CastData", "cast_data", "cast1_points",
            "frame_times", "build_figure", "write_html", "require_plotly"]
@@ -190,7 +189,7 @@ def cast_data(rec: Recording, label: str,
     return CastData(label=page_text(label), line_t=line_t, line_pos=line_pos, rod_t=rod_t, rod_pos=rod_pos,
                     tip_t=tip_t, tip_speed=tip_speed, fly_t=fly_t, fly_speed=fly_speed, values=values,
                     status=page_text(run_status(rec, values)), convergence=page_text(convergence_note(rec)),
-                    measured=list(measured(rec)), ground=recorded_ground(parse_scenario(rec.scenario_toml)))
+                    measured=list(measured(rec)), ground=recorded_ground(rec))
 
 
 def frame_times(casts: Sequence[CastData], fps: float) -> np.ndarray:

@@ -13,7 +13,7 @@ from castsim.recorder.writer import McapRecorder
 from castsim.services.scenario_model import GROUND
 from castsim.views.animate import build_animation, cast_frames, frame_boxes
 from castsim.views.cli import main
-from castsim.views.framing import follow_box
+from castsim.views.framing import follow_box, recorded_ground
 
 
 def _record(path, scenario: str):
@@ -81,3 +81,16 @@ def test_the_cli_writes_a_following_zoomed_gif_and_refuses_a_bad_zoom(tmp_path, 
             main(["animate", str(tmp_path / "c.mcap"), "-o", str(tmp_path / "d.gif"), *bad])
         assert exc.value.code == 2
     assert "--zoom" in capsys.readouterr().err and not (tmp_path / "d.gif").exists()
+
+
+@pytest.mark.parametrize("scenario, ground", [
+    ('name = "fake"\n[environment]\nground = -2.0\n', -2.0),
+    ('name = "fake"\n', GROUND),                                   # absent: the model's default
+    ('name = "fake"\n[environment]\nground = "low"\n', GROUND),    # not a number
+    ('name = "fake"\n[environment]\nground = true\n', GROUND),
+    ('name = "fake"\n[environment]\nground = -1e9\n', GROUND),     # outside the key's range
+    ('name = "fake\n[environment', GROUND),                        # not TOML
+])
+def test_recorded_ground_reads_the_recording_s_scenario_and_distrusts_it(tmp_path, scenario, ground):
+    """One place composes a recording's ground (animate and view call it with the recording)."""
+    assert recorded_ground(_record(tmp_path / "c.mcap", scenario)) == ground
