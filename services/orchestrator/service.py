@@ -21,7 +21,9 @@ acknowledged Finish with no invalid message recorded; 1 on any failure (missing
 participant, lost token, step timeout, error reply, diverged or unconverged coupling,
 invalid scenario, bad data: an invalid data message — NaN/inf, shape, type, a key not
 the run's — or a second reply to one request, named with participant, key, field and
-window within 0.1 s of the orchestrator or recorder receiving it).
+window within 0.1 s of the orchestrator or recorder receiving it). SIGINT/SIGTERM stops the
+run as a failure (exit 1, Finish to the participants); a signal arriving while that stop is
+under way is ignored, so it runs to its end.
 
 --on-failure abort (default) sends Finish(reason="failed: ...") to the participants
 still reachable when the run fails, so they exit and the recording is finalized;
@@ -220,7 +222,12 @@ def run_service(args: argparse.Namespace) -> int:
     from castsim.services.orchestrator.zenoh_proxy import LivelinessMonitor, ZenohProxy, wait_for_participants
     from castsim.services.orchestrator.faults import FaultBoard
 
+    stopping: list[int] = []
+
     def on_signal(signum, _frame):
+        if stopping:   # a stop already under way: raising again would cut its unwinding (Finish to all)
+            return
+        stopping.append(signum)
         raise _Interrupted(signum)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -281,8 +288,9 @@ def run_service(args: argparse.Namespace) -> int:
             raise
         return fail(exc)
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+        if not stopping:   # after a stop signal on_signal stays: the process is on its way out (exit 1)
+            for s, h in old.items():
+                signal.signal(s, h)
     d = result.to_dict()
     if progress:
         _emit({"type": "summary", "run": run, **d})

@@ -145,6 +145,29 @@ def test_sigterm_ends_the_run_and_finishes_the_participants(spawn, zenoh_hub, ru
     assert "finish: failed: interrupted by signal SIGTERM" in procs["recorder"].log()
 
 
+def test_more_sigterms_while_it_stops_give_no_traceback_and_exit_1(spawn, zenoh_hub, run_name, tmp_path):
+    """SIGTERM, then more every 0.5 ms until it has gone: those landing while the first one's
+    stop unwinds (Finish to every participant, then the handlers) are a stop already under
+    way — no traceback, the documented exit 1 (not killed by a signal), the participants told."""
+    import signal
+
+    procs = start_participants(spawn, zenoh_hub, run_name, out=tmp_path / "rec.mcap", line_sleep=0.005)
+    orch = orchestrator(spawn, zenoh_hub, run_name, "--coupling", "explicit", "--duration", "20")
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and not any(x["type"] == "status" for x in json_lines(orch.log())):
+        time.sleep(0.05)
+    sent, deadline = 0, time.monotonic() + 30
+    while orch.poll() is None and time.monotonic() < deadline:
+        orch.signal(signal.SIGTERM)
+        sent += 1
+        time.sleep(0.0005)
+    assert orch.wait(30) == 1 and sent >= 2, (sent, orch.log())
+    assert "Traceback" not in orch.log(), orch.log()
+    err = json_lines(orch.log())[-1]
+    assert err["type"] == "error" and "SIGTERM" in err["message"]
+    assert all(p.wait(30) == 0 for p in procs.values())   # each got Finish and exited
+
+
 def test_diverging_explicit_run_exits_1_naming_the_force(spawn, zenoh_hub, run_name, tmp_path):
     procs = start_participants(spawn, zenoh_hub, run_name, out=tmp_path / "rec.mcap")
     orch = orchestrator(spawn, zenoh_hub, run_name, "--coupling", "explicit", "--interface-jacobian", "off",
