@@ -10,9 +10,11 @@ import time
 from pathlib import Path
 from typing import Any, Mapping, TextIO
 
+from castsim.services.analysis.converge import ABS_FLOOR
+
 __all__ = ["Progress", "build_summary", "format_summary", "describe_scenario", "json_safe", "num",
            "print_failure", "run_warnings", "COMPRESSION_FRACTION", "COMPRESSION_TIME", "BOOKS_TOL",
-           "INTERFACE_TOL"]
+           "INTERFACE_TOL", "ENERGY_FLOOR"]
 
 #: The run summary warns (``warnings``) when more than this share of the hinges of a line
 #: without bending stiffness is in compression (a hinged chain wrinkles at the element
@@ -29,6 +31,13 @@ BOOKS_TOL = 0.01
 #: a quadrature first order in the window — measured −1.1 % on the default one-way
 #: flexible cast while the line's own books close to 0.02 %.
 INTERFACE_TOL = 0.02
+#: ... and, for each of them, by more than this (J) too. No solver tolerance bounds these books
+#: (the line's Newton stops at 1e-9 rad, the implicit coupling at 1e-6 of the force: far below
+#: them); their error is the steppers' time discretisation, measured: a two-way 0.05 s cast of
+#: flexible-regularised, its line barely loaded (1.3e-5 J), closes to 2.5e-6 J (+18 %), 8× less
+#: at half the line step; 0.1 s to 1.2e-4 J (+7 %). So the floor is the energy resolution the
+#: convergence check judges energies by, `castsim converge`'s ABS_FLOOR["J"] (1 mJ).
+ENERGY_FLOOR = ABS_FLOOR["J"]
 
 
 # ------------------------------------------------------------------------- progress
@@ -92,12 +101,14 @@ def _rel(balance: float, ref: float) -> float:
 
 
 def run_warnings(s: Mapping[str, Any], *, compression_time: float = COMPRESSION_TIME,
-                 books_tol: float = BOOKS_TOL, interface_tol: float = INTERFACE_TOL) -> list[str]:
+                 books_tol: float = BOOKS_TOL, interface_tol: float = INTERFACE_TOL,
+                 energy_floor: float = ENERGY_FLOOR) -> list[str]:
     """What in `build_summary`'s figures ``s`` makes the run's results doubtful (one
     sentence each): a line without bending stiffness (``s["line_bending"]`` false) in
     compression over more than `COMPRESSION_FRACTION` of its hinges at window ends adding
     up to more than ``compression_time`` s (``s["compressed_time"]``), the line's or the rod's books off by more than
-    ``books_tol`` of their size, or the interface audit by more than ``interface_tol``."""
+    ``books_tol`` of their size, or the interface audit by more than ``interface_tol`` — each
+    also by more than ``energy_floor`` J."""
     out = []
     t_c = num(s.get("compressed_time"))
     if t_c > compression_time and not s.get("line_bending"):
@@ -108,10 +119,11 @@ def run_warnings(s: Mapping[str, Any], *, compression_time: float = COMPRESSION_
              ("line energy books", "line_balance", "line_balance_rel", books_tol))
     for label, key, rel_key, tol in books:
         rel = num(s.get(rel_key))
-        if abs(rel) > tol:
+        if abs(rel) > tol and not abs(num(s.get(key))) <= energy_floor:
             out.append(f"{label} off by {num(s.get(key)):+.3g} J ({100 * rel:+.2f} %, tolerance {100 * tol:g} %)")
     rod = s.get("rod_energy")
-    if isinstance(rod, Mapping) and abs(num(rod.get("residual_rel"))) > books_tol:
+    if (isinstance(rod, Mapping) and abs(num(rod.get("residual_rel"))) > books_tol
+            and not abs(num(rod.get("residual"))) <= energy_floor):
         out.append(f"rod energy books off by {num(rod.get('residual')):+.3g} J "
                    f"({100 * num(rod.get('residual_rel')):+.2f} %, tolerance {100 * books_tol:g} %)")
     return out
@@ -119,7 +131,7 @@ def run_warnings(s: Mapping[str, Any], *, compression_time: float = COMPRESSION_
 
 def build_summary(scenario, result: Mapping[str, Any], *, mode: str, run: str, out: Path,
                   wall_total: float, books_tol: float = BOOKS_TOL,
-                  interface_tol: float = INTERFACE_TOL) -> dict[str, Any]:
+                  interface_tol: float = INTERFACE_TOL, energy_floor: float = ENERGY_FLOOR) -> dict[str, Any]:
     """The run's figures as one JSON-ready dict (from ``CastResult.to_dict()``), with
     ``warnings`` (a list of sentences: the scenario's plausibility warnings, then
     `run_warnings` with these tolerances)."""
@@ -185,7 +197,8 @@ def build_summary(scenario, result: Mapping[str, Any], *, mode: str, run: str, o
         "out_bytes": size,
         "warnings": list(getattr(scenario, "warnings", ())),   # plausibility (services/scenario.py)
     }
-    summary["warnings"] += run_warnings(summary, books_tol=books_tol, interface_tol=interface_tol)
+    summary["warnings"] += run_warnings(summary, books_tol=books_tol, interface_tol=interface_tol,
+                                         energy_floor=energy_floor)
     return summary
 
 

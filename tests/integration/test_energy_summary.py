@@ -43,3 +43,25 @@ def test_human_summary_prints_books_and_warnings(castsim, tmp_path):
     assert rc == 0, err
     line = next(ln for ln in out.splitlines() if ln.startswith("  rod energy"))
     assert "drive work" in line and "residual" in line and "worst window" in line, line
+
+
+def test_a_short_two_way_cast_is_not_warned_about_and_a_real_imbalance_is(castsim):
+    """0.05 s of two-way flexible-regularised: the line barely loaded, its books and the
+    interface audit are off by more than their relative tolerances but by less than the
+    absolute floor (the steppers' discretisation on a net 1e-5 J): no energy warning. The
+    interface audit of 10 ms windows (the line's force sampled at window ends only) is off
+    by about 1 J in 0.2 s of a rigid-rod cast: it warns."""
+    from castsim.services.analysis.summary import BOOKS_TOL, ENERGY_FLOOR, INTERFACE_TOL
+
+    rc, out, err = castsim.run("run", "flexible-regularised", "--coupling", "implicit", "--duration", "0.05",
+                               "--in-process", "--json", "--quiet", "-o", "short.mcap", timeout=180)
+    assert rc == 0, err
+    doc = _doc(out)
+    assert abs(doc["energy_balance_rel"]) > INTERFACE_TOL and abs(doc["line_balance_rel"]) > BOOKS_TOL, doc
+    assert abs(doc["energy_balance"]) < ENERGY_FLOOR and abs(doc["line_balance"]) < ENERGY_FLOOR, doc
+    assert not [w for w in doc["warnings"] if "off by" in w], doc["warnings"]
+    rc, out, err = castsim.run("run", "flexible-paper", "--set", "rod.model=rigid", "--set", "coupling.window=0.01",
+                               "--duration", "0.2", "--in-process", "-o", "coarse.mcap", timeout=180)
+    assert rc == 0, err
+    warned = [ln for ln in out.splitlines() if ln.startswith("  warning           interface audit off by")]
+    assert len(warned) == 1, out

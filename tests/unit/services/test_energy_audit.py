@@ -16,7 +16,8 @@ from castsim.services.orchestrator.energy import rod_books
 from castsim.services.orchestrator.inprocess import run_in_process
 from castsim.services.rod_fe.adapter import STATE_SCHEMA, RodFEAdapter
 from castsim.services.scenario import ScenarioError, load_scenario
-from castsim.services.analysis.summary import BOOKS_TOL, INTERFACE_TOL, build_summary, format_summary, run_warnings
+from castsim.services.analysis.summary import (BOOKS_TOL, ENERGY_FLOOR, INTERFACE_TOL, build_summary,
+                                               format_summary, run_warnings)
 
 W = 1e-3
 
@@ -107,7 +108,7 @@ def test_an_in_process_cast_carries_rod_books_and_compression_to_the_summary(tmp
     assert "rod energy        drive work" in format_summary(s)
     # books "off" by a test-only tolerance: every book warns
     tight = build_summary(fe, r, mode="in-process", run="f", out=out, wall_total=1.0, books_tol=1e-15,
-                          interface_tol=1e-15)
+                          interface_tol=1e-15, energy_floor=0.0)
     assert sum("off by" in w for w in tight["warnings"]) == 3, tight["warnings"]
 
 
@@ -119,8 +120,12 @@ def test_warnings_thresholds():
     assert len(w) == 2 and "11 ms" in w[0] and "interface audit off by +0.02 J (+2.00 %, tolerance 1 %)" in w[1]
     assert run_warnings({**s, "compressed_time": 0.010, "energy_balance_rel": INTERFACE_TOL}) == []
     assert len(run_warnings(s)) == 1  # 2 % is within the interface audit's default tolerance
-    w = run_warnings({**s, "line_balance_rel": 1.01 * BOOKS_TOL})
+    w = run_warnings({**s, "line_balance": 2 * ENERGY_FLOOR, "line_balance_rel": 1.01 * BOOKS_TOL})
     assert len(w) == 2 and w[1].startswith("line energy books off")
+    # off by more than the relative tolerance, but by less than the absolute floor: no warning
+    assert len(run_warnings({**s, "line_balance": 0.9 * ENERGY_FLOOR, "line_balance_rel": 0.5})) == 1
+    assert len(run_warnings({**s, "energy_balance": 0.9 * ENERGY_FLOOR}, interface_tol=0.01)) == 1
+    assert len(run_warnings({**s, "rod_energy": {"residual": 0.9 * ENERGY_FLOOR, "residual_rel": 0.5}})) == 1
     w = run_warnings({**s, "rod_energy": {"residual": 1.0, "residual_rel": 0.5}})
     assert len(w) == 2 and w[1].startswith("rod energy books off by +1 J (+50.00 %")
     assert run_warnings({"energy_balance_rel": math.nan}) == []
