@@ -24,9 +24,8 @@ def _arr(values) -> np.ndarray:
     return np.array([math.nan if v is None else v for v in values], dtype=float)
 
 
-# the default's physical line on every design (rigid ships the regularised one): only the rod differs
-LINE = ("--set", "line.EI=1e-4", "--set", "line.eta=0.005")
-COARSE = ("--duration", "0.5", "--set", "line.n_elements=40", "--set", "rod.n_elements=10", *LINE)
+# every design ships the default's physical line: only the rod differs
+COARSE = ("--duration", "0.5", "--set", "line.n_elements=40", "--set", "rod.n_elements=10")
 N = 2   # input sets: "higher" needs the difference beyond the error in both
 
 

@@ -97,8 +97,8 @@ def test_short_cast_read_back_as_arrays(castsim_cast, castsim_recording):
 
 def test_example_line_in_a_real_cast(castsim_cast, castsim_recording):
     # the rod by command too (our rigid rod, started as a third party would be)
-    res = castsim_cast("rigid", duration=0.1, line_command=EXAMPLE,
-                       rod_command=f"{sys.executable} -m castsim rigid-rod")
+    res = castsim_cast("rigid", duration=0.1, line_command=EXAMPLE, overrides={"line.n_elements": 120},
+                       rod_command=f"{sys.executable} -m castsim rigid-rod")   # 960 springs: its sub-step diverges
     assert res.ok, res.summary
     rec = castsim_recording(res)
     force = rec.tip_force()

@@ -1,7 +1,9 @@
 """``castsim sweep --ensemble N`` (issue 21, item 3) as a real ensemble sweep: the rigid rod's
 line length swept over 10 m (the reference), 9 m (an input that matters) and 10.01 m (a 0.1 %
 change), each value cast under the same 2 input sets plus its set 0 refined for the numerical
-error — 9 ``castsim run`` children on a cheap configuration (0.2 s, 40 line elements).
+error — 9 ``castsim run`` children on a cheap configuration (0.2 s, 40 line elements of the
+regularised line, η = 50 ms and EI = 1e-3: at 40 elements the physical line's numerical error
+hides the 9 m line's change).
 
 The paired difference of 9 m against 10 m is beyond the numerical error in every set
 (distinguishable), that of 10.01 m is within it (not distinguishable).
@@ -13,7 +15,8 @@ import json
 import pytest
 
 SWEEP = ("sweep", "rigid", "--set", "line.length=10,9,10.01", "--ensemble", "2", "--duration", "0.2",
-         "--set", "line.n_elements=40", "--seed", "3", "--parallel", "2")
+         "--set", "line.n_elements=40", "--set", "line.eta=0.05", "--set", "line.EI=1e-3", "--seed", "3",
+         "--parallel", "2")
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +51,7 @@ def test_every_value_ran_the_same_input_sets_and_the_plot_shows_bands(swept):
 
     d, doc = swept
     s = doc["sampling"]
-    assert s["seed"] == 3 and s["n"] == 2 and doc["swept"] == ["line.length", "line.n_elements"]
+    assert s["seed"] == 3 and s["n"] == 2 and doc["swept"] == ["line.length", "line.n_elements", "line.eta", "line.EI"]
     assert [c["overrides"]["line.length"] for c in doc["cases"]] == [10, 9, 10.01]
     j = s["inputs"].index("line.Cs")
     for i, row in enumerate(s["sets"]):

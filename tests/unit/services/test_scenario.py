@@ -68,7 +68,7 @@ def test_shipped_scenarios_load_with_the_papers_values():
 
     rigid = load_scenario("rigid")
     assert rigid.rod == {"model": "rigid", "length": 2.69}
-    assert rigid.line == reg.line and rigid.drive == flex.drive   # rigid keeps the regularised line
+    assert rigid.line == flex.line and rigid.drive == flex.drive   # rigid runs the default's physical line
     assert load_scenario("rigid-paper").line == paper.line
 
 

@@ -18,7 +18,8 @@ W = 1e-3
 def scenarios():
     return {
         "fe": load_scenario("flexible-paper").with_overrides({"rod.n_elements": 8, "coupling.shape_every": 2}),
-        "rigid": load_scenario("rigid").with_overrides({"coupling.shape_every": 2}),
+        # 120 line elements: the spring line's explicit sub-steps diverge at rigid's 960 (plumbing, not physics)
+        "rigid": load_scenario("rigid").with_overrides({"coupling.shape_every": 2, "line.n_elements": 120}),
     }
 
 

@@ -32,9 +32,8 @@ def test_every_listed_input_has_a_range_with_a_source_and_a_scenario_key_or_a_fi
             assert name not in KEYS and r.quantity, name
 
 
-@pytest.mark.parametrize("scenario", ["flexible-regularised", "rigid"])
-def test_the_shipped_values_lie_in_their_ranges_unless_flagged_regulariser(scenario):
-    s = load_scenario(scenario)
+def test_the_shipped_values_lie_in_their_ranges_unless_flagged_regulariser():
+    s = load_scenario("flexible-regularised")
     seen = 0
     for name, r in RANGES.items():
         v = value(name, s)
@@ -43,13 +42,16 @@ def test_the_shipped_values_lie_in_their_ranges_unless_flagged_regulariser(scena
         seen += 1
         inside = r.lo <= v <= r.hi
         assert inside != r.regulariser, (name, v, r.lo, r.hi, r.regulariser)   # the flag is true
-    assert seen == (len(RANGES) if scenario != "rigid" else len(RANGES) - 2)   # rigid: no rod.*
+    assert seen == len(RANGES)
     assert RANGES["line.eta"].regulariser and value("line.eta", s) == 0.05
 
 
-def test_every_value_of_the_default_lies_in_its_plausible_range():
-    s = load_scenario("flexible")
+@pytest.mark.parametrize("scenario", ["flexible", "rigid"])
+def test_every_value_of_the_default_lies_in_its_plausible_range(scenario):
+    s = load_scenario(scenario)
     values = {name: value(name, s) for name in RANGES}
+    if scenario == "rigid":   # no rod.* inputs: a rigid rod has neither damping nor braking
+        values = {n: v for n, v in values.items() if not n.startswith("rod.")}
     assert None not in values.values() and values["line.eta"] == 5e-3 and values["line.EI"] == 1e-4
     assert all(RANGES[n].lo <= v <= RANGES[n].hi for n, v in values.items()), values
 
