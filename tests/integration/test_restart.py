@@ -24,7 +24,8 @@ from castsim.recorder.reader import Recording
 from conftest import join_run, wait_status
 from test_cast import _gone
 
-ARGS = ("rigid", "--duration", "1", "--json", "--quiet")
+# the restart's plumbing, not the physics: rigid's cheaper line (120 elements, not its 960)
+ARGS = ("rigid", "--duration", "1", "--set", "line.n_elements=120", "--json", "--quiet")
 
 
 def _arrays(rec: Recording) -> dict[str, np.ndarray]:

@@ -40,7 +40,7 @@ def test_the_streamed_metrics_keep_the_last_iteration_of_each_window(tmp_path):
     """Implicit coupling republishes every window once per iteration: the stream commits
     the last message of a window when the next window starts, as the file's views do."""
     sc = load_scenario("rigid").with_overrides({"run.duration": 0.7, "coupling.scheme": "implicit",
-                                                "coupling.shape_every": 1})
+                                                "coupling.shape_every": 1, "line.n_elements": 120})  # cheaper line
     out = tmp_path / "impl.mcap"
     res = launch_in_process(sc, run="metricsimpl", out=out)   # the same stream as the recorder's
     rec = Recording.open(out)
