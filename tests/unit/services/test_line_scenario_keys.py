@@ -64,9 +64,10 @@ def test_leader_defaults_are_the_documented_nylon_leader():
     np.testing.assert_array_equal(_random_accelerations(_adapter(sc).line), _random_accelerations(FlyLine(direct)))
 
 
-CONVERGED = ("flexible-regularised", "rigid")  # the shipped regularised converged line (README, Convergence)
+CONVERGED = ("flexible-regularised",)  # the shipped regularised converged line (README, Convergence)
 OWN_LINE = ("cast1",)  # the filmed cast's WF5 line by stations (tests/unit/services/test_cast1.py)
-PHYSICAL = ("flexible",)  # the physical η and EI (tests/unit/services/test_flexible_damping.py)
+PHYSICAL = ("flexible", "rigid")  # the physical η and EI (tests/unit/services/test_flexible_damping.py,
+                                  # test_scenario.py: rigid's line is flexible's)
 
 
 @pytest.mark.parametrize("name", CONVERGED)
