@@ -222,12 +222,12 @@ def run_service(args: argparse.Namespace) -> int:
     from castsim.services.orchestrator.zenoh_proxy import LivelinessMonitor, ZenohProxy, wait_for_participants
     from castsim.services.orchestrator.faults import FaultBoard
 
-    stopping: list[int] = []
+    ending: list[Any] = []   # the signal that stopped the run, "failed" or "done" once the run is over
 
     def on_signal(signum, _frame):
-        if stopping:   # a stop already under way: raising again would cut its unwinding (Finish to all)
+        if ending:   # a stop already under way: raising again would cut its unwinding (Finish to all)
             return
-        stopping.append(signum)
+        ending.append(signum)
         raise _Interrupted(signum)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -284,11 +284,13 @@ def run_service(args: argparse.Namespace) -> int:
                               on_status=on_status, finish_on_failure=(args.on_failure != "leave"),
                               orchestrator_source=str(session.zid()), on_error=report, **restart)
     except BaseException as exc:  # noqa: BLE001 - every failure is reported, then exit 1
+        ending.append("failed")
         if isinstance(exc, (SystemExit,)):
             raise
         return fail(exc)
     finally:
-        if not stopping:   # after a stop signal on_signal stays: the process is on its way out (exit 1)
+        if not ending:   # completed: the caller's handlers back (after a failure on_signal stays: exit 1 follows)
+            ending.append("done")
             for s, h in old.items():
                 signal.signal(s, h)
     d = result.to_dict()
