@@ -1,9 +1,9 @@
 """``castsim sweep --ensemble N`` (issue 21, item 3) as a real ensemble sweep: the rigid rod's
 line length swept over 10 m (the reference), 9 m (an input that matters) and 10.01 m (a 0.1 %
 change), each value cast under the same 2 input sets plus its set 0 refined for the numerical
-error — 9 ``castsim run`` children on a cheap configuration (0.2 s, 40 line elements of the
-regularised line, η = 50 ms and EI = 1e-3: at 40 elements the physical line's numerical error
-hides the 9 m line's change).
+error — 9 ``castsim run`` children on a cheap configuration (0.2 s, 40 line elements with the
+line's regularisers η = 50 ms and EI = 1e-3, the leader's own η kept: at 40 elements the
+physical line's numerical error hides the 9 m line's change).
 
 The paired difference of 9 m against 10 m is beyond the numerical error in every set
 (distinguishable), that of 10.01 m is within it (not distinguishable).
