@@ -248,7 +248,9 @@ def test_router_restart_mid_run_ends_the_run_with_a_clear_error(spawn, tmp_path)
     # Steps it sent, in the failure report. Messages put while the router was gone are
     # lost, so a gap at the restart is possible.
     granted = doc["granted"]
-    assert set(granted) == {"rod", "line"} and granted["rod"] >= doc["window"]
+    # the failure names the window being worked on: the rod was granted it, or the loss was
+    # seen while granting it (start_step raised: granted stays at the window before)
+    assert set(granted) == {"rod", "line"} and granted["rod"] >= doc["window"] - 1
     assert len(w) > 0 and w[0] == 0 and np.all(np.diff(w) > 0) and w[-1] <= granted["rod"]
     for n in ("rod", "line", "recorder"):  # the launcher stopped every service
         pid = int((logs / f"{n}.pid").read_text())
