@@ -21,7 +21,9 @@ acknowledged Finish with no invalid message recorded; 1 on any failure (missing
 participant, lost token, step timeout, error reply, diverged or unconverged coupling,
 invalid scenario, bad data: an invalid data message — NaN/inf, shape, type, a key not
 the run's — or a second reply to one request, named with participant, key, field and
-window within 0.1 s of the orchestrator or recorder receiving it).
+window within 0.1 s of the orchestrator or recorder receiving it). SIGINT/SIGTERM stops the
+run as a failure (exit 1, Finish to the participants); a signal arriving while that stop is
+under way is ignored, so it runs to its end.
 
 --on-failure abort (default) sends Finish(reason="failed: ...") to the participants
 still reachable when the run fails, so they exit and the recording is finalized;
@@ -220,7 +222,12 @@ def run_service(args: argparse.Namespace) -> int:
     from castsim.services.orchestrator.zenoh_proxy import LivelinessMonitor, ZenohProxy, wait_for_participants
     from castsim.services.orchestrator.faults import FaultBoard
 
+    ending: list[Any] = []   # the signal that stopped the run, "failed" or "done" once the run is over
+
     def on_signal(signum, _frame):
+        if ending:   # a stop already under way: raising again would cut its unwinding (Finish to all)
+            return
+        ending.append(signum)
         raise _Interrupted(signum)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -277,12 +284,15 @@ def run_service(args: argparse.Namespace) -> int:
                               on_status=on_status, finish_on_failure=(args.on_failure != "leave"),
                               orchestrator_source=str(session.zid()), on_error=report, **restart)
     except BaseException as exc:  # noqa: BLE001 - every failure is reported, then exit 1
+        ending.append("failed")
         if isinstance(exc, (SystemExit,)):
             raise
         return fail(exc)
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+        if not ending:   # completed: the caller's handlers back (after a failure on_signal stays: exit 1 follows)
+            ending.append("done")
+            for s, h in old.items():
+                signal.signal(s, h)
     d = result.to_dict()
     if progress:
         _emit({"type": "summary", "run": run, **d})
