@@ -340,6 +340,37 @@ def test_a_failed_step_of_a_window_in_c_is_halved_and_the_window_finished(monkey
     assert_within(pa, pb, drift.fly_speed(sa, traj(2e-3)[1]), "peak")
 
 
+@pytest.mark.parametrize("kernels", ["numpy", "compiled"])
+def test_a_window_advanced_again_keeps_the_halvings_of_an_earlier_pass(monkeypatch, kernels):
+    """A coupling iteration restores the line and advances the same window again: a step
+    halved in an earlier pass is halved again even where its Newton would now converge
+    at the full step (here: 30 iterations allowed instead of 2), so the passes take the
+    same steps and the line's force has no jump between nearly equal tip inputs. A new
+    window forgets them: it takes the full steps."""
+    p = bending_line(20)
+    ref, fast = pair(monkeypatch, p, integrator="sdirk2", dt=1e-3, newton_max_iter=2)
+    fl = fast if kernels == "compiled" else ref
+    full = pair(monkeypatch, p, integrator="sdirk2", dt=1e-3, newton_max_iter=30)[kernels == "compiled"]
+    traj, *_ = tip_motion(0.0, 2e-3)
+    s0 = LineState.straight(p.n, angle=2.5)
+    first, _ = fl.advance_peak(s0, 2e-3, traj)
+    halved = fl.n_halved
+    assert halved > 0
+    fl._stepper.newton_max_iter = 30
+    again, _ = fl.advance_peak(s0, 2e-3, traj)
+    plain, _ = full.advance_peak(s0, 2e-3, traj)
+    assert full.n_halved == 0 and fl.n_halved == halved  # no Newton failed in either
+    # the first pass's steps (each converged within 2 iterations: the same iterates), not
+    # the full steps', which differ by their truncation error
+    np.testing.assert_array_equal(again.dphi, first.dphi)
+    assert not np.allclose(again.dphi, plain.dphi, rtol=1e-6, atol=0.0)
+    # another window (another end) from the same start: the full steps, as a fresh line's
+    traj1, *_ = tip_motion(0.0, 1e-3)
+    a, _ = fl.advance_peak(s0, 1e-3, traj1)
+    b, _ = full.advance_peak(s0, 1e-3, traj1)
+    np.testing.assert_array_equal(a.dphi, b.dphi)
+
+
 def test_a_window_in_c_that_blows_up_names_the_element_and_time_as_numpy(monkeypatch):
     """A step whose update goes non-finite (an infinite weight in the tableau): the C
     window hands the step back and the error names what the numpy reference names."""

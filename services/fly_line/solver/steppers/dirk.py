@@ -51,6 +51,20 @@ class Dirk:
         self.newton_matrix = newton_matrix
         self.rescue = True  # False: a step failing after 6 halvings raises, as before `_rescue`
         self._tab = _tableau(integrator)  # the C kernels' form, made once
+        self._kept: set[tuple[float, float]] = set()  # (t, h) s of the steps halved in `_window`
+        self._window: tuple[float, float] | None = None  # (t0, t_end) s of the window advanced last
+
+    def begin(self, t0: float, t_end: float) -> None:
+        """Advancing from t0 to t_end (s): a window advanced again from its start (a coupling
+        iteration, restored) keeps the halvings an earlier pass needed, so every pass takes
+        the same steps or finer ones. Otherwise whether a step is halved (its Newton
+        converging at h or not) could differ between nearly equal tip inputs: the force
+        would jump by the step's truncation error and the implicit coupling's fixed point
+        could not be resolved below it (docs/README-coupling.md, "A halving kept for the
+        window"). A new window forgets them."""
+        if self._window != (t0, t_end):
+            self._window = (t0, t_end)
+            self._kept.clear()
 
     def advance(self, line: LineSystem, state: LineState, t_end: float, tip: TipMotion, on_step=None) -> LineState:
         """Fixed steps of dt (the rk4 grid, split at the tip's breakpoints) with the
@@ -58,6 +72,7 @@ class Dirk:
         weights. A stage at time t + c h sees the tip there (c > 0, so a step starting on
         a breakpoint sees its right-hand side). Without ``on_step``, a window that
         `window` can run in C goes there (the same steps, the same numbers)."""
+        self.begin(state.t, t_end)
         if on_step is None and self.window_in_c(line, tip):
             return self.window(line, state, t_end, tip)[0]
         n = line.n
@@ -92,18 +107,25 @@ class Dirk:
         n = line.n
         Am, b, c = self._tab
         t = state.t
+        self.begin(t, t_end)
         ends, _ = step_ends(t, t_end, self.dt, breakpoints(tip, t, t_end))
         line.n_steps += len(ends)
         S, E = np.array([t, *ends[:-1]]), np.array(ends)
         y = np.concatenate((state.phi, state.dphi))
         works = np.array([state.work_tip, state.work_air, state.work_bend])
-        status, k, its, peak, t_bad = line.cmod.dirk_window(
-            line.kc, y, works, S, E, np.ascontiguousarray(tip._t, dtype=float),
-            np.ascontiguousarray(tip._c, dtype=float), tip._tol, Am, b, c,
-            self.newton_tol, self.newton_max_iter)
-        line.n_newton += its
-        if status == 3:
-            tip(t_bad)  # raises TipRangeError naming the time
+        # C runs the steps before the first one halved in an earlier pass (`begin`)
+        m = next((j for j in range(len(ends)) if (S[j], E[j] - S[j]) in self._kept), len(ends))
+        status, k, peak = 1, 0, 0.0
+        if m > 0:
+            status, k, its, peak, t_bad = line.cmod.dirk_window(
+                line.kc, y, works, S[:m], E[:m], np.ascontiguousarray(tip._t, dtype=float),
+                np.ascontiguousarray(tip._c, dtype=float), tip._tol, Am, b, c,
+                self.newton_tol, self.newton_max_iter)
+            line.n_newton += its
+            if status == 3:
+                tip(t_bad)  # raises TipRangeError naming the time
+            if status == 0 and m < len(ends):
+                status, k = 1, m
         if status in (1, 2, 4):  # the failed step and the rest of the window as `advance` does them
             # (it halves the step, or names the element and time where it failed)
             tracker = FlyPeak(line, tip, peak)
@@ -116,6 +138,10 @@ class Dirk:
         """One step of h from (t, y): (y, works); halves itself if a stage's Newton
         iteration fails (compiled or not, alike). A step that fails with a ``carry`` is
         taken afresh first, its iterations not counted (as `window`'s)."""
+        if (t, h) in self._kept:  # halved in an earlier pass over this window (`begin`)
+            if carry:
+                carry.clear()  # as after a failed try: the halves start afresh
+            return self._halve(line, y, works, t, h, tip, depth)
         compiled = line.kc is not None and self.newton_matrix == "bending"
         n0 = line.n_newton
         out = (self._step_compiled(line, y, works, t, h, tip, carry) if compiled
@@ -142,6 +168,12 @@ class Dirk:
                             f"t = {t:.6g} s after halving the step {depth} times (h = {h:.3g} s){also}; "
                             "raise newton_max_iter or reduce dt")
         line.n_halved += 1
+        self._kept.add((t, h))
+        return self._halve(line, y, works, t, h, tip, depth)
+
+    def _halve(self, line: LineSystem, y: np.ndarray, works: np.ndarray, t: float, h: float, tip: TipMotion,
+               depth: int) -> Tuple[np.ndarray, np.ndarray]:
+        """The step of h (s) from (t, y) as two of h/2: (y, works)."""
         y, works = self._step(line, y, works, t, 0.5 * h, tip, depth + 1)
         return self._step(line, y, works, t + 0.5 * h, 0.5 * h, tip, depth + 1)
 
