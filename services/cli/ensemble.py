@@ -6,11 +6,12 @@
         [--plot FILE] [--json] [--quiet] [--engine local|dask [--scheduler tls://ADDR [--insecure]]]
 
 Draws N input sets over the unmeasured inputs' ranges (`castsim.services.designer.uncertainty`;
-``--inputs``, default every scenario key but the regularisers) and runs every scenario under the
-same N sets: N casts per design, each one ``castsim run --in-process`` with the set as ``--set``
-keys, on the sweep's engines (`castsim.services.sweep`). Per metric it prints each design's
-median and 90 % band, the paired difference against the first design with its band, and a
-verdict (`castsim.services.designer.ensemble.verdict`) against the numerical error:
+``--inputs``, default every scenario key but the regularisers and line.leader_eta) and runs
+every scenario under the same N sets: N casts per design, each one ``castsim run --in-process``
+with the set as ``--set`` keys, on the sweep's engines (`castsim.services.sweep`). Per metric
+it prints each design's median and 90 % band, the paired difference against the first design
+with its band, and a verdict (`castsim.services.designer.ensemble.verdict`) against the
+numerical error:
 ``--numerical refine`` (default) also runs each design's input set 0 at converge's refinement
 (elements × 2, steps ÷ 2) and takes the change per metric (floored at converge's absolute
 floors) as that design's error, a difference's being the sum of its two designs'; ``FILE``
