@@ -146,13 +146,24 @@ def check_line(line: dict[str, Any], prefix: str = "line.") -> None:
         line["leader_length"] = st[-1]["s"]
 
 
+def _profile_bends(line: Mapping[str, Any], key: str, modulus: str) -> bool:
+    st = line.get(key)
+    return modulus in line or bool(st and any(x.get("EI", 0.0) > 0.0 for x in st))
+
+
 def bends(line: Mapping[str, Any], leader: bool = True) -> bool:
     """Whether a checked ``[line]`` has bending stiffness: the line itself, or (``leader``) its leader."""
-    def profile(key: str, modulus: str) -> bool:
-        st = line.get(key)
-        return modulus in line or bool(st and any(x.get("EI", 0.0) > 0.0 for x in st))
-    own = line.get("EI", 0.0) > 0.0 or profile("stations", "E")
-    return own or leader and (line.get("leader_EI", 0.0) > 0.0 or profile("leader_stations", "leader_E"))
+    own = line.get("EI", 0.0) > 0.0 or _profile_bends(line, "stations", "E")
+    return own or leader and (line.get("leader_EI", 0.0) > 0.0 or _profile_bends(line, "leader_stations", "leader_E"))
+
+
+def leader_bends(line: Mapping[str, Any], default_EI: float) -> bool:
+    """Whether a checked ``[line]``'s leader (leader_length given) has bending stiffness: by
+    its stations (EI or leader_E), else its leader_EI (absent: ``default_EI`` N·m², the
+    documented nylon leader's, as the line adapter builds it)."""
+    if "leader_stations" in line:
+        return _profile_bends(line, "leader_stations", "leader_E")
+    return line.get("leader_EI", default_EI) > 0.0
 
 
 def _integral(stations: Sequence[Mapping[str, float]], f: str, a: float, b: float) -> float:

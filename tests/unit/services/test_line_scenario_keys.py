@@ -112,6 +112,8 @@ BAD = [
     ({"line.leader_length": 2.7, "line.leader_eta": -1e-3}, "line.leader_eta"),
     ({"line.leader_length": 2.7, "line.leader_eta": float("nan")}, "line.leader_eta"),
     ({"line.leader_length": 2.7, "line.leader_eta": "1 ms"}, "line.leader_eta"),
+    # the damping of a leader that does not bend (its EI 0): it would do nothing
+    ({"line.EI": 1e-3, "line.leader_length": 2.7, "line.leader_EI": 0.0, "line.leader_eta": 1e-3}, "line.leader_eta"),
     ({"line.leader_length": 2.7, "line.leader_diameter": 0.0}, "line.leader_diameter"),
     ({"line.fly_drag_area": 2e-5}, "line.fly_drag_area"),    # without fly_mass
     ({"line.fly_mass": -1e-4}, "line.fly_mass"),
@@ -136,6 +138,15 @@ def test_configure_refuses_nonsense_naming_the_field(overrides, key):
         FlyLineAdapter().configure(msgspec.structs.replace(msg, section=section))
     assert e.value.field == "section." + key.split(".")[1]
     assert e.value.code == "validation"
+
+
+def test_a_leader_eta_on_the_default_leader_is_taken():
+    """Without line.leader_EI the leader bends at the documented nylon's EI, so its own η
+    damps it (scenario and Configure both take it; the refusal above is for EI 0 only)."""
+    sc = load_scenario("rigid-paper").with_overrides({"line.leader_length": 2.7, "line.leader_eta": 1e-3,
+                                                      "line.integrator": "sdirk2"})
+    p = _adapter(sc).line.params
+    assert p.leader_eta == 1e-3 and p.EI[-1] > 0.0 and p.hinge_damping[-1] > 0.0
 
 
 def test_work_bend_is_left_off_the_wire_at_zero():
