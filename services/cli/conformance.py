@@ -33,7 +33,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="seconds to wait for the token, each reply and each exit (default 10)")
     p.add_argument("--scenario", default=None, metavar="NAME|FILE",
                    help="scenario whose section configures the service (default: flexible-regularised, "
-                        "the default cast with a 120-element line; use rigid for a rigid rod)")
+                        "the default cast with the regularised 120-element line; use rigid for a rigid rod)")
     p.add_argument("--windows", type=int, default=20, metavar="N",
                    help="coupling windows stepped in the step check (default 20)")
     p.add_argument("--env-only", action="store_true",
