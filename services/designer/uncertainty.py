@@ -141,6 +141,18 @@ def _num(v: float) -> str:
     return f"{v:.3g}"
 
 
+def _absent(name: str, scenario: Any) -> str:
+    """What a key the scenario leaves out stands for where the scenario sets it otherwise."""
+    line = scenario.line
+    if name == "line.leader_eta" and "leader_length" in line:
+        return f"absent (the leader at line.eta, {_num(line.get('eta', 0.0))} s)"
+    if name == "line.EI" and "stations" in line:
+        return "absent (EI by [[line.stations]])"
+    if name == "line.leader_EI" and "leader_stations" in line:
+        return "absent (EI by [[line.leader_stations]])"
+    return "absent"
+
+
 def range_line(name: str, scenario: Any) -> str:
     """One line for ``castsim scenarios show``: ``key = value unit (plausible lo–hi; source)``."""
     r = RANGES[name]
@@ -150,7 +162,7 @@ def range_line(name: str, scenario: Any) -> str:
     if name.startswith("rod.") and scenario.rod.get("model") != "fe":
         shown = "n/a (rigid rod)"
     elif v is None:
-        shown = f"{raw!r} (1/s; the range is in ζ = η/2ω₁)" if isinstance(raw, (int, float)) else "absent"
+        shown = f"{raw!r} (1/s; the range is in ζ = η/2ω₁)" if isinstance(raw, (int, float)) else _absent(name, scenario)
     else:
         shown = f"{_num(v)}{unit}" + (f" ({raw!r})" if isinstance(raw, str) else "")
         if r.fixed is not None:

@@ -60,7 +60,7 @@ def test_show_prints_every_unmeasured_input_beside_its_value_range_and_source(ca
     shown = {line.split(" = ", 1)[0][len("#   "):]: line for line in out.splitlines() if line.startswith("#   ")}
     assert set(shown) == set(RANGES)
     values = {"line.EI": "0.001 N·m²", "line.leader_EI": "1.84e-06 N·m²", "line.eta": "0.05 s",
-              "line.leader_eta": "absent",   # its leader takes line.eta
+              "line.leader_eta": "absent (the leader at line.eta, 0.05 s)",
               "line.Cs": "0.005", "line.drag_scale": "1 (no key: fixed)", "line.rho_air": "1.2 kg/m³",
               "line.fly_mass": "0.0001 kg", "line.fly_drag_area": "2e-05 m²",
               "rod.damping_ratio": "0 (no key: fixed)", "rod.braking": "1 ('critical')"}

@@ -72,3 +72,14 @@ def test_readme_solvers_tables_every_range_with_its_bounds():
         assert name in rows, name
         assert f"{r.lo:.3g} – {r.hi:.3g}" in rows[name] and r.source in rows[name], (name, rows[name])
         assert ("regulariser" in rows[name]) == r.regulariser, name
+
+
+def test_show_says_what_a_key_left_out_stands_for():
+    """`castsim scenarios show`: a leader without line.leader_eta is damped at line.eta, a
+    line or leader by stations has its EI there; plain "absent" where the key does nothing."""
+    from castsim.services.designer.uncertainty import range_line
+    reg, cast1, paper = (load_scenario(n) for n in ("flexible-regularised", "cast1", "flexible-paper"))
+    assert range_line("line.leader_eta", reg).startswith("line.leader_eta = absent (the leader at line.eta, 0.05 s)")
+    assert range_line("line.EI", cast1).startswith("line.EI = absent (EI by [[line.stations]])")
+    assert range_line("line.leader_EI", cast1).startswith("line.leader_EI = absent (EI by [[line.leader_stations]])")
+    assert range_line("line.leader_eta", paper).startswith("line.leader_eta = absent  (")
