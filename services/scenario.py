@@ -216,10 +216,11 @@ def _check_line_stations(val: _Findings, raw: Mapping[str, Any], line: dict[str,
                 val.warn(f"line.{k}", "ignored: [[line.stations]] set the line's diameters")
 
 
-def bends(line: Mapping[str, Any], leader: bool = True) -> bool:
-    """Whether the validated ``[line]`` bends (`castsim.services.designer.line_stations.bends`)."""
+def bends(line: Mapping[str, Any], leader: bool = True, own: bool = True) -> bool:
+    """Whether the validated ``[line]`` bends (`castsim.services.designer.line_stations.bends`);
+    ``own`` False: whether its leader does (`line_stations.leader_bends`)."""
     from castsim.services.designer import line_stations
-    return line_stations.bends(line, leader)
+    return line_stations.bends(line, leader) if own else line_stations.leader_bends(line)
 
 
 def _check_line_profile(val: _Findings, raw: Mapping[str, Any], line: dict[str, Any]) -> None:
@@ -249,12 +250,9 @@ def _check_line_physics(val: _Findings, line: Mapping[str, Any]) -> None:
         raise val.fail("line.fly_drag_area", "> 0 needs line.fly_mass > 0 (a fly with drag has mass)")
     if line.get("eta", 0.0) > 0.0 and not bends(line):
         raise val.fail("line.eta", "> 0 needs line.EI > 0 or line.leader_EI > 0 (it damps the bending)")
-    if line.get("leader_eta", 0.0) > 0.0:
-        from castsim.services.designer import line_stations
-        from castsim.services.fly_line.solver.presets import LEADER_EI
-        if not line_stations.leader_bends(line, LEADER_EI):
-            raise val.fail("line.leader_eta", "> 0 needs a leader that bends (line.leader_EI > 0, or leader "
-                                              "stations with EI or line.leader_E): it damps the leader's bending")
+    if line.get("leader_eta", 0.0) > 0.0 and not bends(line, own=False):
+        raise val.fail("line.leader_eta", "> 0 needs a leader that bends (line.leader_EI > 0, or leader "
+                                          "stations with EI or line.leader_E): it damps the leader's bending")
 
 
 def _validate_rod(val: _Findings, rod: dict[str, Any], window: float) -> dict[str, Any]:

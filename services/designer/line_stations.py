@@ -157,13 +157,13 @@ def bends(line: Mapping[str, Any], leader: bool = True) -> bool:
     return own or leader and (line.get("leader_EI", 0.0) > 0.0 or _profile_bends(line, "leader_stations", "leader_E"))
 
 
-def leader_bends(line: Mapping[str, Any], default_EI: float) -> bool:
+def leader_bends(line: Mapping[str, Any]) -> bool:
     """Whether a checked ``[line]``'s leader (leader_length given) has bending stiffness: by
-    its stations (EI or leader_E), else its leader_EI (absent: ``default_EI`` N·m², the
-    documented nylon leader's, as the line adapter builds it)."""
+    its stations (EI or leader_E), else its leader_EI (absent: the documented nylon leader's,
+    > 0, as the line adapter builds it)."""
     if "leader_stations" in line:
         return _profile_bends(line, "leader_stations", "leader_E")
-    return line.get("leader_EI", default_EI) > 0.0
+    return "leader_EI" not in line or line["leader_EI"] > 0.0
 
 
 def _integral(stations: Sequence[Mapping[str, float]], f: str, a: float, b: float) -> float:

@@ -122,7 +122,7 @@ def _check_physics(v: Mapping[str, Any]) -> None:
         raise bad("fly_drag_area", "> 0 needs fly_mass > 0 (a fly with drag has mass)")
     if v.get("eta", 0.0) > 0.0 and not line_stations.bends(v):
         raise bad("eta", "> 0 needs EI > 0 or leader_EI > 0 (it damps the bending)")
-    if v.get("leader_eta", 0.0) > 0.0 and not line_stations.leader_bends(v, presets.LEADER_EI):
+    if v.get("leader_eta", 0.0) > 0.0 and not line_stations.leader_bends(v):
         raise bad("leader_eta", "> 0 needs a leader that bends (leader_EI > 0, or leader stations with EI "
                                 "or leader_E): it damps the leader's bending")
 
