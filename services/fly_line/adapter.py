@@ -382,6 +382,14 @@ class FlyLineAdapter(SolverAdapter):
             self._prev_tip = tuple([float(state["prev_t"])] + [
                 np.array(state[k], dtype=float) for k in ("prev_pos", "prev_vel", "prev_acc")])
 
+    def import_state(self, window: int, data: bytes) -> float:
+        """The base's import; then the line forgets the halvings it kept for a window (they
+        are for a coupling iteration's restore of its own checkpoint: an imported state,
+        even of the same window, casts as it would in a fresh process)."""
+        t = super().import_state(window, data)
+        self.line.forget_history()
+        return t
+
     def state_dims(self) -> Mapping[str, int]:
         return {} if self.line is None else {"n": self.line.params.n}
 

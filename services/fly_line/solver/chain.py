@@ -128,6 +128,13 @@ class FlyLine(LineModel):
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # blow-ups raise NonFiniteState
             return self._stepper.advance(self, state, t_end, tip, on_step)
 
+    def forget_history(self) -> None:
+        """Start afresh from the next advance: what the stepper kept of an earlier pass over a
+        window (the DIRK family's halvings) is dropped, so the result is the state's alone."""
+        forget = getattr(self._stepper, "forget", None)
+        if forget is not None:
+            forget()
+
     def _check_advance(self, state: LineState, t_end: float) -> float:
         """``t_end`` as a float; LineParameterError / NonFiniteState for what `advance`
         cannot start from."""

@@ -66,6 +66,12 @@ class Dirk:
             self._window = (t0, t_end)
             self._kept.clear()
 
+    def forget(self) -> None:
+        """Forget the kept halvings: the next window, even the same one, decides afresh (a
+        state imported from outside is a new start, not a coupling iteration's restore)."""
+        self._window = None
+        self._kept.clear()
+
     def advance(self, line: LineSystem, state: LineState, t_end: float, tip: TipMotion, on_step=None) -> LineState:
         """Fixed steps of dt (the rk4 grid, split at the tip's breakpoints) with the
         diagonally implicit tableau of ``integrator``; the work integrals by the same
