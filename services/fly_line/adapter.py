@@ -319,6 +319,10 @@ class FlyLineAdapter(SolverAdapter):
             raise AdapterError("line step needs the window's TipKinematics as input",
                                field="inputs", code="state")
         tip = tips[0]
+        if msg.iteration == 0:
+            # the halvings the line keeps for a window serve a coupling iteration's re-run of
+            # it; a first pass (a new window, a restart, an imported state) decides afresh
+            line.forget_history()
         t0, t1 = float(msg.t0), float(msg.t0 + msg.dt)
         if abs(state.t - t0) > _T_TOL:
             raise AdapterError(f"line is at t = {state.t} s, asked to step from t0 = {t0} s",
@@ -381,14 +385,6 @@ class FlyLineAdapter(SolverAdapter):
         else:
             self._prev_tip = tuple([float(state["prev_t"])] + [
                 np.array(state[k], dtype=float) for k in ("prev_pos", "prev_vel", "prev_acc")])
-
-    def import_state(self, window: int, data: bytes) -> float:
-        """The base's import; then the line forgets the halvings it kept for a window (they
-        are for a coupling iteration's restore of its own checkpoint: an imported state,
-        even of the same window, casts as it would in a fresh process)."""
-        t = super().import_state(window, data)
-        self.line.forget_history()
-        return t
 
     def state_dims(self) -> Mapping[str, int]:
         return {} if self.line is None else {"n": self.line.params.n}
