@@ -203,11 +203,16 @@ class LineParams:
     def hinge_stiffness(self) -> np.ndarray:
         """Rotational spring k_j (n,) N·m/rad: k_0 the root clamp (0 when pinned), k_j for
         j ≥ 1 the hinge between elements j−1 and j, ½(EI_{j−1} + EI_j) / (½(L_{j−1} + L_j))."""
-        EI, L = self.EI, self.lengths
+        return self._per_hinge(self.EI)
+
+    def _per_hinge(self, w: np.ndarray) -> np.ndarray:
+        """A per-element modulus w (n,) (EI N·m², or η EI N·m²·s) as per hinge (n,): ½(w_{j−1} +
+        w_j) / (½(L_{j−1} + L_j)) for j ≥ 1, w_0 / (½ L_0) at the root clamp (0 when pinned)."""
+        L = self.lengths
         k = np.zeros(self.n)
-        k[1:] = (EI[:-1] + EI[1:]) / (L[:-1] + L[1:])
+        k[1:] = (w[:-1] + w[1:]) / (L[:-1] + L[1:])
         if self.root_clamp is not None:
-            k[0] = EI[0] / (0.5 * L[0])
+            k[0] = w[0] / (0.5 * L[0])
         return k
 
     @property
@@ -236,12 +241,7 @@ class LineParams:
         eta = self.uniform_eta
         if eta is not None:
             return eta * self.hinge_stiffness
-        w, L = self.element_eta * self.EI, self.lengths
-        c = np.zeros(self.n)
-        c[1:] = (w[:-1] + w[1:]) / (L[:-1] + L[1:])
-        if self.root_clamp is not None:
-            c[0] = w[0] / (0.5 * L[0])
-        return c
+        return self._per_hinge(self.element_eta * self.EI)
 
     @property
     def n(self) -> int:

@@ -78,9 +78,9 @@ class Dirk:
         weights. A stage at time t + c h sees the tip there (c > 0, so a step starting on
         a breakpoint sees its right-hand side). Without ``on_step``, a window that
         `window` can run in C goes there (the same steps, the same numbers)."""
-        self.begin(state.t, t_end)
         if on_step is None and self.window_in_c(line, tip):
-            return self.window(line, state, t_end, tip)[0]
+            return self.window(line, state, t_end, tip)[0]  # `window` calls `begin`
+        self.begin(state.t, t_end)
         n = line.n
         y = np.concatenate((state.phi, state.dphi))
         works = np.array([state.work_tip, state.work_air, state.work_bend])
