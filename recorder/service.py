@@ -50,7 +50,7 @@ import threading
 import time
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import zenoh
 
@@ -63,7 +63,7 @@ from castsim.protocol.session import (
 )
 
 from castsim.services.argtypes import byte_size, env_byte_size
-from castsim.services.stop_grace import FINALIZE_GRACE, exit_if_stuck
+from castsim.services.stop_grace import FINALIZE_GRACE, exit_if_stuck, first_signal
 
 from . import provenance
 from .errors import RecorderError
@@ -558,6 +558,17 @@ def _queue_bytes(args: argparse.Namespace) -> int:
     return QUEUE_BYTES if value is None else max(1, value)
 
 
+def stop_handler(service: RecorderService) -> Callable[[int, Any], None]:
+    """The recorder's SIGINT/SIGTERM/SIGHUP handler: the first signal arms the watchdog
+    (finalized within `FINALIZE_GRACE`, or its threads' tracebacks in the log and exit 1),
+    then stops ``service``; later ones, even one landing inside it, do nothing
+    (`first_signal`)."""
+    def on_signal(_signum: int, _frame: Any) -> None:
+        exit_if_stuck(FINALIZE_GRACE)   # first: a stop that blocks is still bounded
+        service.stop()
+    return first_signal(on_signal)
+
+
 def handler(args: argparse.Namespace) -> int:
     logging.basicConfig(level=getattr(logging, args.log_level, logging.INFO),
                         format="%(asctime)s recorder %(levelname)s %(message)s", stream=sys.stderr)
@@ -583,10 +594,7 @@ def handler(args: argparse.Namespace) -> int:
         flush_interval=args.flush_interval if args.flush_interval > 0 else None,
         queue_bytes=queue_bytes,
     )
-    def on_signal(*_):
-        service.stop()
-        exit_if_stuck(FINALIZE_GRACE)   # finalized by then, or its threads' tracebacks in the log, exit 1
-
+    on_signal = stop_handler(service)
     previous = {}
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):  # SIGHUP: a closed terminal finalizes too
         previous[sig] = signal.signal(sig, on_signal)

@@ -77,7 +77,7 @@ from castsim.protocol.session import (
     ZenohSettings, add_zenoh_arguments, exit_now, open_session, run_from_args, settings_from_args,
 )
 from castsim.services.adapter import AdapterError, SolverAdapter
-from castsim.services.stop_grace import exit_if_stuck
+from castsim.services.stop_grace import exit_if_stuck, first_signal
 from castsim.services.tip_follow import TipFollower
 from castsim.services.inbox import (
     QUERY_OVERHEAD, Limits, RequestQueue, TipDropped, TipInbox, add_limit_arguments, limits_from_args,
@@ -434,12 +434,13 @@ def serve(adapter: SolverAdapter, *, name: str, run: str, settings: ZenohSetting
     reason = "finish"
     deadline = math.inf  # of the request being handled (time.monotonic())
 
+    @first_signal  # a second signal would land inside this one's locks
     def on_signal(signum, _frame):
         nonlocal reason
+        exit_if_stuck(STOP_GRACE)  # first: a stop that blocks is still bounded
         reason = signal.Signals(signum).name
         stop.set()
         work.stop(_STOP)
-        exit_if_stuck(STOP_GRACE)
 
     previous = {}
     if threading.current_thread() is threading.main_thread():

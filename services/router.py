@@ -13,6 +13,7 @@ from typing import Sequence
 
 from castsim.protocol.session import (DEFAULT_ROUTER_ENDPOINT, ZenohSettings, _existing_file, endpoint as _endpoint,
                                       add_security_arguments, open_session, security_from_args)
+from castsim.services.stop_grace import first_signal
 
 __all__ = ["add_parser", "main", "run_router"]
 
@@ -44,6 +45,7 @@ def run_router(args: argparse.Namespace) -> int:
     stop = threading.Event()
     got: list[str] = []
 
+    @first_signal  # a second signal would land inside this one's Event.set
     def on_signal(signum, _frame):
         got.append(signal.Signals(signum).name)
         stop.set()

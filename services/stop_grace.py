@@ -3,13 +3,16 @@
 A launcher stops its services with SIGTERM, each given `TERM_GRACE` before SIGKILL, then
 the recorder, given `FINALIZE_GRACE` to finalize its file; a sweep (or an ensemble) that
 stops a case's launcher gives it `CASE_STOP_GRACE`: both of those and `CASE_MARGIN`.
+A service's own stop is bounded by `exit_if_stuck`, and its signal handler is wrapped in
+`first_signal`, so a second signal cannot deadlock the first one's stop.
 """
 from __future__ import annotations
 
 import faulthandler
 import sys
+from typing import Any, Callable
 
-__all__ = ["TERM_GRACE", "FINALIZE_GRACE", "CASE_MARGIN", "CASE_STOP_GRACE", "exit_if_stuck"]
+__all__ = ["TERM_GRACE", "FINALIZE_GRACE", "CASE_MARGIN", "CASE_STOP_GRACE", "exit_if_stuck", "first_signal"]
 
 TERM_GRACE = 3.0        # s between SIGTERM and SIGKILL
 FINALIZE_GRACE = 10.0   # s the recorder gets, after the others have stopped, to finalize its file
@@ -27,3 +30,20 @@ def exit_if_stuck(grace: float) -> None:
         faulthandler.dump_traceback_later(grace, exit=True, file=sys.__stderr__)
     except (AttributeError, ValueError, OSError):  # no usable stderr (an embedding host)
         pass
+
+
+def first_signal(handler: Callable[[int, Any], None]) -> Callable[[int, Any], None]:
+    """A signal handler that runs ``handler(signum, frame)`` for the first signal only; every
+    later one returns at once. Python runs a handler in the main thread between two
+    bytecodes, so a second signal (pdeathsig's SIGTERM with a SIGHUP, Ctrl-C twice) can
+    land *inside* the first handler — in `threading.Event.set`, say, holding its
+    non-reentrant lock, which the nested call would then wait for for ever. The flag is
+    set before ``handler`` takes any lock, so the nested call never reaches one."""
+    seen: list[int] = []
+
+    def on_signal(signum: int, frame: Any) -> None:
+        if seen:
+            return
+        seen.append(signum)
+        handler(signum, frame)
+    return on_signal

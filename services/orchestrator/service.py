@@ -23,7 +23,8 @@ invalid scenario, bad data: an invalid data message — NaN/inf, shape, type, a 
 the run's — or a second reply to one request, named with participant, key, field and
 window within 0.1 s of the orchestrator or recorder receiving it). SIGINT/SIGTERM stops the
 run as a failure (exit 1, Finish to the participants); a signal arriving while that stop is
-under way is ignored, so it runs to its end.
+under way is ignored, so it runs to its end — within ``STOP_GRACE`` s (the launcher's
+TERM_GRACE and the recorder's FINALIZE_GRACE), else its threads' tracebacks and exit 1.
 
 --on-failure abort (default) sends Finish(reason="failed: ...") to the participants
 still reachable when the run fails, so they exit and the recording is finalized;
@@ -40,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import faulthandler
 import json
 import math
 import signal
@@ -51,12 +53,17 @@ import zenoh
 
 from castsim.protocol import codec, keys
 from castsim.services.argtypes import key_value as _key_value, on_off as _on_off
+from castsim.services.stop_grace import FINALIZE_GRACE, TERM_GRACE, exit_if_stuck
 from castsim.services.argtypes import nonneg_int as _nonneg_int, positive_int as _pos_int
 from castsim.protocol.messages import Message, Status, TipForce
 from castsim.protocol.session import add_zenoh_arguments, exit_now, open_session, run_from_args, settings_from_args
 from castsim.errors import SimulationError
 
 __all__ = ["add_parser", "build_parser", "main", "run_service", "overrides_from_args"]
+
+
+#: s a signalled orchestrator gets to send Finish to all (the recorder finalizing among them)
+STOP_GRACE = TERM_GRACE + FINALIZE_GRACE
 
 
 class _Interrupted(Exception):
@@ -228,6 +235,7 @@ def run_service(args: argparse.Namespace) -> int:
         if ending:   # a stop already under way: raising again would cut its unwinding (Finish to all)
             return
         ending.append(signum)
+        exit_if_stuck(STOP_GRACE)  # a participant that never answers its Finish cannot hold it
         raise _Interrupted(signum)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -289,6 +297,7 @@ def run_service(args: argparse.Namespace) -> int:
             raise
         return fail(exc)
     finally:
+        faulthandler.cancel_dump_traceback_later()  # the stop is over: an in-process caller goes on
         if not ending:   # completed: the caller's handlers back (after a failure on_signal stays: exit 1 follows)
             ending.append("done")
             for s, h in old.items():
