@@ -35,7 +35,8 @@ def exit_if_stuck(grace: float) -> None:
 def first_signal(handler: Callable[[int, Any], None]) -> Callable[[int, Any], None]:
     """A signal handler that runs ``handler(signum, frame)`` for the first signal only; every
     later one returns at once. Python runs a handler in the main thread between two
-    bytecodes, so a second signal (pdeathsig's SIGTERM with a SIGHUP, Ctrl-C twice) can
+    bytecodes, so a second signal (Ctrl-C twice; pdeathsig's SIGTERM, which the kernel sends
+    again each time the child is handed on to another thread of its dying parent) can
     land *inside* the first handler — in `threading.Event.set`, say, holding its
     non-reentrant lock, which the nested call would then wait for for ever. The flag is
     set before ``handler`` takes any lock, so the nested call never reaches one."""

@@ -1,8 +1,8 @@
 """`stop_grace.first_signal`: a second signal that lands inside the first one's handler
 (Python runs handlers in the main thread between bytecodes, so it can land while the
 first holds a lock) returns at once instead of waiting for that lock for ever — the
-recorder, pdeathsig'd with SIGTERM and a SIGHUP, deadlocked so inside `Event.set` and
-outlived its killed launcher. Real signals to this process; a thread watches for a
+recorder, given pdeathsig's SIGTERM twice (once per thread of the dying launcher it was
+handed to), deadlocked so inside `Event.set` and outlived its killed launcher. Real signals to this process; a thread watches for a
 deadlock so that a failing test ends."""
 from __future__ import annotations
 
