@@ -58,7 +58,7 @@ def test_the_recorders_handler_does_not_wait_on_a_lock_the_interrupted_stop_hold
     while its stop Event's lock is held (as by a first call interrupted inside
     `Event.set`), returns; its first armed the watchdog before stopping."""
     from castsim.protocol.session import ZenohSettings
-    from recorder.service import RecorderService, stop_handler
+    from castsim.recorder.service import RecorderService, stop_handler
 
     service = RecorderService("t", tmp_path / "x.mcap", ZenohSettings())
     on_signal = stop_handler(service)
