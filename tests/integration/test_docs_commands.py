@@ -26,12 +26,12 @@ HERE = "tests/integration/test_docs_commands.py"
 #: (doc, heading) -> one tuple of test node ids per command block under that heading, in order
 RUN_BY: dict[tuple[str, str], list[tuple[str, ...]]] = {
     ("README.md", "## Quick start"): [(
-        "tests/integration/test_readme.py::test_the_first_command_and_then_run_as_shown",
+        "tests/integration/test_readme.py::test_the_first_command_then_and_running_a_cast_run_as_shown",
         f"{HERE}::test_the_quick_start_is_what_ci_runs")],
     ("README.md", "## Design a rod"): [("tests/integration/test_readme_design.py::test_design_a_rod_walkthrough_as_shown",)],
     ("README.md", "## Scenarios in brief"): [(f"{HERE}::test_the_scenarios_in_brief_block_runs_as_shown",)],
     ("docs/README-running.md", "# Running a cast"): [
-        ("tests/integration/test_readme.py::test_every_command_of_running_a_cast_runs_as_shown",)],
+        ("tests/integration/test_readme.py::test_the_first_command_then_and_running_a_cast_run_as_shown",)],
     ("docs/README-designer.md", "## Rod and line properties"): [
         ("tests/integration/test_readme_properties.py::test_rod_and_line_properties_block_runs_as_shown",)],
     ("docs/README-outputs.md", "# Looking at casts: compare, plot, animate, CSV"): [

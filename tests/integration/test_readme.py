@@ -1,5 +1,5 @@
 """The README's commands run as shown: its quick start with "Then:", and the "Running a cast"
-block (docs/README-running.md), line by line, in one
+block (docs/README-running.md) after them, line by line, in one
 fresh folder (each command as a shell would run it, with this environment's `castsim`
 on PATH), every one exiting 0 and leaving the files it names."""
 from __future__ import annotations
@@ -69,19 +69,26 @@ def _run_all(cmds: list[str], cwd: Path) -> None:
                 assert target.read_text().startswith("# castsim run: scenario OK"), cmd
 
 
-@pytest.mark.slow
-def test_every_command_of_running_a_cast_runs_as_shown(tmp_path):
-    _run_all(_block(RUNNING.read_text(), RUNNING_HEADING), tmp_path)
-    assert (tmp_path / "cast.mcap").exists() and (tmp_path / "my_rigid.toml").exists()
+def _default_out() -> str:
+    from castsim.services.cli import build_parser
+    run = build_parser(["run"])._subparsers._group_actions[0].choices["run"]
+    return next(a.default for a in run._actions if "--out" in a.option_strings)
 
 
 @pytest.mark.slow
-def test_the_first_command_and_then_run_as_shown(tmp_path):
+def test_the_first_command_then_and_running_a_cast_run_as_shown(tmp_path):
+    """The quick start and "Then:", then every command of "Running a cast" in the same
+    folder, as a reader goes on. The block's first command, ``castsim run``, is the quick
+    start's first (``--out cast.mcap`` is its default): its default cast is cast once."""
     cmds = _then((REPO / "README.md").read_text())
     assert cmds[0] == "castsim run --out cast.mcap" and len(cmds) >= 6, cmds
     _run_all(cmds, tmp_path)
     for f in ("cast.mcap", "cast.png", "rigid.mcap", "cast-foxglove.mcap"):
         assert (tmp_path / f).stat().st_size > 1000, f
+    running = _block(RUNNING.read_text(), RUNNING_HEADING)
+    assert running[0] == "castsim run" and _default_out() == "cast.mcap", running[0]
+    _run_all(running[1:], tmp_path)
+    assert (tmp_path / "cast.mcap").exists() and (tmp_path / "my_rigid.toml").exists()
 
 
 def _outputs(cmds: list[str]) -> set[str]:
