@@ -53,8 +53,8 @@ import zenoh
 
 from castsim.protocol import codec, keys
 from castsim.services.argtypes import key_value as _key_value, on_off as _on_off
-from castsim.services.stop_grace import FINALIZE_GRACE, TERM_GRACE, exit_if_stuck
 from castsim.services.argtypes import nonneg_int as _nonneg_int, positive_int as _pos_int
+from castsim.services.stop_grace import FINALIZE_GRACE, TERM_GRACE, exit_if_stuck
 from castsim.protocol.messages import Message, Status, TipForce
 from castsim.protocol.session import add_zenoh_arguments, exit_now, open_session, run_from_args, settings_from_args
 from castsim.errors import SimulationError

@@ -70,9 +70,9 @@ def _run_all(cmds: list[str], cwd: Path) -> None:
 
 
 def _default_out() -> str:
+    """``castsim run``'s --out when none is given, as its parser has it."""
     from castsim.services.cli import build_parser
-    run = build_parser(["run"])._subparsers._group_actions[0].choices["run"]
-    return next(a.default for a in run._actions if "--out" in a.option_strings)
+    return build_parser(["run"]).parse_args(["run"]).out
 
 
 @pytest.mark.slow
