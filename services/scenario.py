@@ -216,11 +216,16 @@ def _check_line_stations(val: _Findings, raw: Mapping[str, Any], line: dict[str,
                 val.warn(f"line.{k}", "ignored: [[line.stations]] set the line's diameters")
 
 
-def bends(line: Mapping[str, Any], leader: bool = True, own: bool = True) -> bool:
-    """Whether the validated ``[line]`` bends (`castsim.services.designer.line_stations.bends`);
-    ``own`` False: whether its leader does (`line_stations.leader_bends`)."""
+def bends(line: Mapping[str, Any], leader: bool = True) -> bool:
+    """Whether the validated ``[line]`` bends (`castsim.services.designer.line_stations.bends`)."""
     from castsim.services.designer import line_stations
-    return line_stations.bends(line, leader) if own else line_stations.leader_bends(line)
+    return line_stations.bends(line, leader)
+
+
+def leader_bends(line: Mapping[str, Any]) -> bool:
+    """Whether the validated ``[line]``'s leader bends (`line_stations.leader_bends`)."""
+    from castsim.services.designer import line_stations
+    return line_stations.leader_bends(line)
 
 
 def _check_line_profile(val: _Findings, raw: Mapping[str, Any], line: dict[str, Any]) -> None:
@@ -250,7 +255,7 @@ def _check_line_physics(val: _Findings, line: Mapping[str, Any]) -> None:
         raise val.fail("line.fly_drag_area", "> 0 needs line.fly_mass > 0 (a fly with drag has mass)")
     if line.get("eta", 0.0) > 0.0 and not bends(line):
         raise val.fail("line.eta", "> 0 needs line.EI > 0 or line.leader_EI > 0 (it damps the bending)")
-    if line.get("leader_eta", 0.0) > 0.0 and not bends(line, own=False):
+    if line.get("leader_eta", 0.0) > 0.0 and not leader_bends(line):
         raise val.fail("line.leader_eta", "> 0 needs a leader that bends (line.leader_EI > 0, or leader "
                                           "stations with EI or line.leader_E): it damps the leader's bending")
 

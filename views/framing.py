@@ -7,6 +7,7 @@ Used by ``castsim view``'s follow panel (`castsim.views.html_view`) and ``castsi
 from __future__ import annotations
 
 import math
+
 import numpy as np
 
 __all__ = ["FOLLOW", "FOLLOW_BEHIND", "FOLLOW_MIN_SIDE", "ZOOM_MAX", "bounds", "follow_box", "zoom", "recorded_ground"]
