@@ -222,12 +222,6 @@ def bends(line: Mapping[str, Any], leader: bool = True) -> bool:
     return line_stations.bends(line, leader)
 
 
-def leader_bends(line: Mapping[str, Any]) -> bool:
-    """Whether the validated ``[line]``'s leader bends (`line_stations.leader_bends`)."""
-    from castsim.services.designer import line_stations
-    return line_stations.leader_bends(line)
-
-
 def _check_line_profile(val: _Findings, raw: Mapping[str, Any], line: dict[str, Any]) -> None:
     """line.aftm replaces the tapered line's radii; line.taper needs it; a DT line is 90 ft."""
     if "stations" in line:
@@ -247,15 +241,16 @@ def _check_line_profile(val: _Findings, raw: Mapping[str, Any], line: dict[str, 
 
 def _check_line_physics(val: _Findings, line: Mapping[str, Any]) -> None:
     """The opt-in line keys must make sense together (each given key must do something)."""
+    from castsim.services.designer import line_stations
     if "leader_length" not in line:
         for k in ("leader_diameter", "leader_density", "leader_EI", "leader_eta"):
             if k in line:
                 raise val.fail(f"line.{k}", "needs line.leader_length (there is no leader without it)")
     if line.get("fly_drag_area", 0.0) > 0.0 and line.get("fly_mass", 0.0) <= 0.0:
         raise val.fail("line.fly_drag_area", "> 0 needs line.fly_mass > 0 (a fly with drag has mass)")
-    if line.get("eta", 0.0) > 0.0 and not bends(line):
+    if line.get("eta", 0.0) > 0.0 and not line_stations.bends(line):
         raise val.fail("line.eta", "> 0 needs line.EI > 0 or line.leader_EI > 0 (it damps the bending)")
-    if line.get("leader_eta", 0.0) > 0.0 and not leader_bends(line):
+    if line.get("leader_eta", 0.0) > 0.0 and not line_stations.leader_bends(line):
         raise val.fail("line.leader_eta", "> 0 needs a leader that bends (line.leader_EI > 0, or leader "
                                           "stations with EI or line.leader_E): it damps the leader's bending")
 
